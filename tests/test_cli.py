@@ -179,3 +179,43 @@ def test_bnp_fit_logs_each_sweep_and_evaluate_reports_consistency(tmp_path, caps
     assert spread == pytest.approx(component_direction_spread(load(model), demos))
     one_component = direction_spread(demos.X_dot, np.zeros(demos.n_samples, dtype=int))
     assert spread < 0.5 * one_component
+
+
+def test_bad_inputs_found_by_the_audit(gmr_model, tmp_path, capsys):
+    """Each case once crashed with a traceback or did work it then could not save."""
+    fake = tmp_path / "fake.mat"
+    fake.write_bytes(b"not a mat file at all")
+    expect_error(capsys, "cannot be read as a MATLAB .mat file", "fit", str(fake), "-o",
+                 str(tmp_path / "m.json"))
+    cplx = tmp_path / "c.npy"
+    np.save(cplx, np.ones((5, 2), dtype=complex))
+    expect_error(capsys, "expected numbers", "fit", str(cplx), "-o", str(tmp_path / "m.json"))
+    under = tmp_path / "u.csv"
+    under.write_text("demo,x,y\n0,1,2\n0,3_0,3\n0,4,5\n0,5,6\n")
+    expect_error(capsys, "'3_0' is not a number", "fit", str(under), "-o",
+                 str(tmp_path / "m.json"))
+    out = tmp_path / "r.csv"
+    expect_error(capsys, "has extension '.xyz'", "simulate", str(gmr_model), "--start", "1,2",
+                 "-o", str(out), "--figure", str(tmp_path / "f.xyz"))
+    assert not out.exists()  # refused before any work, so a rerun is not blocked
+    expect_error(capsys, "dpi must be an integer from 1 to 2400", "plot", str(gmr_model),
+                 "-o", str(tmp_path / "p.png"), "--dpi", "100000")
+    expect_error(capsys, "holds positions, not poses", "fit", "builtin:sshape2d", "--kind",
+                 "pose", "-o", str(tmp_path / "m.json"))
+    expect_error(capsys, "methods is empty", "bench", "--methods", "", "--datasets",
+                 "builtin:sshape2d", "-o", str(tmp_path / "b"))
+    expect_error(capsys, "given more than once", "bench", "--methods", "gmr,gmr",
+                 "--datasets", "builtin:sshape2d", "-o", str(tmp_path / "b"))
+
+
+def test_one_dimensional_model_plots(tmp_path, capsys):
+    data = tmp_path / "oned.csv"
+    t = np.linspace(0, 1, 60)
+    rows = [f"{m},{5 * (m + 1) * (1 - s) ** 2}" for m in range(2) for s in t]
+    data.write_text("demo,x\n" + "\n".join(rows) + "\n")
+    model = tmp_path / "m1.json"
+    assert run(capsys, "fit", str(data), "--method", "lpvds-qlf", "-o", str(model))[0] == 0
+    for args in ((str(model), str(data)), (str(model),)):
+        fig = tmp_path / f"p{len(args)}.png"
+        code, _, err = run(capsys, "plot", *args, "-o", str(fig))
+        assert code == 0 and fig.stat().st_size > 5_000, err

@@ -233,3 +233,30 @@ def test_large_batches_are_evaluated_in_blocks_with_identical_results():
     model = GMRDS(n_components=3).fit(spiral_demos())
     X = np.random.default_rng(5).normal(size=(2 * CHUNK + 17, 2)) * 5
     np.testing.assert_array_equal(model.predict(X), mixture_velocity(X, model._cache))
+
+
+def test_complex_values_and_bad_subsets_are_refused():
+    t = np.linspace(0, 1, 20)
+    pos = np.c_[1 - t, (1 - t) ** 2]
+    with pytest.raises(TypeError, match="positions must hold real numbers; got complex"):
+        Demonstrations.from_arrays(pos + 1j)
+    demos = Demonstrations.from_arrays([pos, 2 * pos])
+    with pytest.raises(DataError, match=r"demo index 5 is out of range for 2 demonstration\(s\)"):
+        demos.subset([5])
+    with pytest.raises(TypeError, match="indices must be integers; got 1.7"):
+        demos.subset([1.7])
+
+
+@pytest.mark.parametrize("method", ["gmr", "lpvds-qlf", "seds"])
+def test_every_method_refuses_an_uninferable_attractor_and_still_data(method):
+    from stableds.methods import make_model
+
+    s = np.linspace(0.0, 1.0, 30)[:, None]
+    far_apart = Demonstrations.from_arrays(
+        [np.array([20.0 * m - 100, 80]) * (1 - s) + np.array([20.0 * m, 0]) * s
+         for m in range(3)])
+    with pytest.raises(DataError, match="cannot infer the attractor"):
+        make_model(method).fit(far_apart)
+    still = Demonstrations.from_arrays([np.ones((10, 2)), np.ones((10, 2))])
+    with pytest.raises(DataError, match="X_dot: all velocities are zero"):
+        make_model(method).fit(still)

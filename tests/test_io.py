@@ -60,3 +60,88 @@ def test_corrupted_and_missing_files(tmp_path):
         load(bad)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         load(tmp_path / "missing.json")
+
+
+def _array(values):
+    arr = np.asarray(values, dtype=float)
+    return {"__ndarray__": True, "dtype": "float64", "shape": list(arr.shape),
+            "data": arr.ravel().tolist()}
+
+
+def _transposed_means(d):
+    m = np.asarray(d["state"]["means_"]["data"]).reshape(d["state"]["means_"]["shape"])
+    d["state"]["means_"] = _array(m.T)
+
+
+def _negative_prior(d):
+    p = np.asarray(d["state"]["priors_"]["data"])
+    p[0] = -p[0]
+    d["state"]["priors_"] = _array(p)
+
+
+def _nan_in_A(d):
+    d["state"]["A_"]["data"][0] = None
+
+
+def _indefinite_covariance(d):
+    c = d["state"]["covariances_"]
+    c["data"][0] = -abs(c["data"][0]) - 1.0
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (_transposed_means, r"GMRDS field 'means_' must have shape \(3, 2\); got shape \(2, 3\)"),
+        (lambda d: d["state"].update(attractor_=None), "GMRDS field 'attractor_' must be numeric"),
+        (lambda d: d["state"].update(attractor_="abc"), "GMRDS field 'attractor_' must be numeric"),
+        (_negative_prior, "'priors_' must be K ≥ 1 non-negative weights summing to 1"),
+        (_nan_in_A, "field 'A_' .*NaN, infinite or missing"),
+        (_indefinite_covariance, "'covariances_' holds a matrix that is not positive definite"),
+    ],
+)
+def test_edited_state_is_refused_on_load(model, mutate, message):
+    doc = json.loads(model_to_json(model))
+    mutate(doc)
+    with pytest.raises(ModelFileError, match=message):
+        model_from_json(json.dumps(doc))
+
+
+@pytest.fixture(scope="module")
+def lpv_model():
+    from stableds import LPVDS
+
+    t = np.linspace(0, 1, 120)
+    demos = Demonstrations.from_arrays([np.c_[np.cos(2 * t) * (1 - t), np.sin(2 * t) * (1 - t)]],
+                                       dt=0.01, attractor=[0, 0])
+    return LPVDS(constraint="pqlf", n_components=2).fit(demos)
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d["params"].update(constraint="zzz"), "constraint must be one of"),
+        (lambda d: d["state"].update(P_=_array(np.eye(4)[:1])),
+         r"LPVDS field 'P_' must have shape \(2, 2\); got shape \(1, 4\)"),
+    ],
+)
+def test_edited_lpvds_file_is_refused(lpv_model, mutate, message):
+    doc = json.loads(model_to_json(lpv_model))
+    mutate(doc)
+    with pytest.raises(ModelFileError, match=message):
+        model_from_json(json.dumps(doc))
+
+
+def test_deeply_nested_json_and_folders(model, tmp_path):
+    with pytest.raises(ModelFileError, match="nests too deeply"):
+        model_from_json("[" * 100000 + "]" * 100000)
+    with pytest.raises(IsADirectoryError, match="is a folder, not a model file"):
+        load(tmp_path)
+    with pytest.raises(IsADirectoryError, match="is a folder; pass a file name"):
+        save(model, tmp_path, overwrite=True)
+    with pytest.raises(TypeError, match="model must be a fitted stableds model; got str"):
+        save("abc", tmp_path / "m.json")
+
+
+def test_save_creates_missing_folders(model, tmp_path):
+    path = save(model, tmp_path / "new" / "deeper" / "m.json")
+    np.testing.assert_array_equal(load(path).predict(np.ones(2)), model.predict(np.ones(2)))

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stableds.demos import Demonstrations
-from stableds.ds.base import mixture_cache, mixture_gamma
-from stableds.ds.lpvds import LPVDS, check_lpv_data
+from stableds.ds.base import check_convergent_data, mixture_cache, mixture_gamma
+from stableds.ds.lpvds import LPVDS
 from stableds.exceptions import DataError, SolverError
 from stableds.math.lyapunov import lyapunov_derivative
 from stableds.optim.lpv import (
@@ -252,7 +252,7 @@ def test_duplicate_points_error_and_warning(curved):
     X2 = np.vstack([curved.X] + [curved.X[:40]] * 15)
     V2 = np.vstack([curved.X_dot] + [curved.X_dot[:40]] * 15)
     with pytest.warns(UserWarning, match="samples are exact duplicates"):
-        check_lpv_data(X2, V2, np.zeros(2))
+        check_convergent_data(X2, V2, np.zeros(2))
 
 
 def test_not_fitted_certificate():

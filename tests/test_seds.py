@@ -478,8 +478,10 @@ def test_max_iter_gives_convergence_warning(demos2d):
 
 # -- bad input -------------------------------------------------------------------------------
 def test_error_when_attractor_cannot_be_inferred():
-    rng = np.random.default_rng(0)
-    pos = [np.cumsum(rng.normal(size=(30, 2)), axis=0) + 20 * m for m in range(3)]
+    # Three straight strokes ending 20 apart: no common end point to take as the target.
+    s = np.linspace(0.0, 1.0, 30)[:, None]
+    pos = [np.array([20.0 * m - 100, 80]) * (1 - s) + np.array([20.0 * m, 0]) * s
+           for m in range(3)]
     demos = Demonstrations.from_arrays(pos)
     with pytest.raises(DataError, match=r"cannot infer the attractor: the demonstrations end "
                                         r"up to .* Pass attractor=\[\.\.\.\] to fit"):
@@ -487,7 +489,7 @@ def test_error_when_attractor_cannot_be_inferred():
     # An explicit attractor is accepted.
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        model = SEDS(n_components=1).fit(demos, attractor=pos[0][-1])
+        model = SEDS(n_components=1).fit(demos, attractor=[0.0, 0.0])
     assert model.stability_certificate().holds
 
 

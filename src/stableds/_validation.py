@@ -17,6 +17,11 @@ from .exceptions import DataError, NotFittedError
 def as_float_array(value: Any, name: str, *, ndim: int | tuple[int, ...] | None = None,
                    allow_empty: bool = False) -> np.ndarray:
     """Convert ``value`` to a finite float64 array, checking its number of dimensions."""
+    if np.iscomplexobj(value):
+        raise TypeError(
+            f"{name} must hold real numbers; got complex values. Pass the real part explicitly "
+            "(np.real) if the imaginary part is meaningless."
+        )
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -75,6 +75,8 @@ def expand_datasets(specs: Sequence[str]) -> list[str]:
     ValueError
         An unknown dataset (checked before anything runs).
     """
+    if not specs:
+        raise ValueError("datasets is empty; name at least one, e.g. lasa:Sshape or lasa:all.")
     out: list[str] = []
     for spec in specs:
         if spec == "lasa:all":
@@ -86,7 +88,7 @@ def expand_datasets(specs: Sequence[str]) -> list[str]:
         else:
             load_data(spec)  # validates the name now, with the loader's own message
             out.append(spec)
-    return out
+    return _unique(out, "dataset")
 
 
 def _is_position_set(name: str) -> bool:
@@ -96,10 +98,19 @@ def _is_position_set(name: str) -> bool:
 def check_methods(methods: Sequence[str]) -> list[str]:
     """Validate method names against :func:`stableds.methods.method_names`."""
     known = method_names()
+    if not methods:
+        raise ValueError(f"methods is empty; name at least one of {', '.join(known)}.")
     bad = [m for m in methods if m not in known]
     if bad:
         raise ValueError(f"unknown method(s) {', '.join(bad)}; choose from {', '.join(known)}.")
-    return list(methods)
+    return _unique(methods, "method")
+
+
+def _unique(names: Sequence[str], what: str) -> list[str]:
+    repeated = sorted({n for n in names if list(names).count(n) > 1})
+    if repeated:
+        raise ValueError(f"{what}(s) {', '.join(repeated)} given more than once; list each once.")
+    return list(names)
 
 
 def split_protocol(demos: Demonstrations, protocol: str) -> tuple[Demonstrations, Demonstrations]:

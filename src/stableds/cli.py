@@ -205,12 +205,12 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> None:
-    from .io import save_figure
+    from .io import check_figure_path, save_figure
     from .plotting import plot_model
     from .rollout import rollout
 
     out = Path(args.output)
-    _check_output(out, args.force)
+    check_figure_path(out, args.force)
     model = _load_model(args.model)
     demos = _load_data(args.data, args.subsample, args.kind) if args.data else None
     paths = None
@@ -277,10 +277,12 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     if args.push_force or args.push_at:
         raise ValueError("--push-force and --push-at act on a robot; add --robot arm3|panda, or "
                          "use --perturb force@T+D:vx,vy,... for a point rollout.")
+    from .io import check_figure_path
+
     figure = Path(args.figure) if args.figure else None
-    for path in (out, figure):
-        if path is not None:
-            _check_output(path, args.force)
+    _check_output(out, args.force)
+    if figure is not None:
+        check_figure_path(figure, args.force)
     model = _load_model(args.model)
     starts = np.array([_vector(s, "--start") for s in args.start])
     perturbations = [parse_perturbation(p) for p in args.perturb]

@@ -201,12 +201,7 @@ class Demonstrations:
 
     def subset(self, indices: Sequence[int]) -> Demonstrations:
         """The demonstrations at ``indices`` (same attractor)."""
-        idx = [int(i) for i in indices]
-        for i in idx:
-            if not -self.n_demos <= i < self.n_demos:
-                raise IndexError(f"demo index {i} out of range for {self.n_demos} demos")
-        if not idx:
-            raise DataError("indices must select at least one demonstration; got none.")
+        idx = demo_indices(indices, self.n_demos)
         return replace(
             self,
             positions=tuple(self.positions[i] for i in idx),
@@ -248,6 +243,29 @@ def _split_demos(value: Any, name: str) -> list[np.ndarray]:
         if d.shape[1] == 0:
             raise DataError(f"{name}[{m}] has no columns; each demo must be (T, d) with d >= 1.")
     return demos
+
+
+def demo_indices(indices: Sequence[int], n_demos: int) -> list[int]:
+    """Validated demonstration indices (negative ones count from the end).
+
+    Raises
+    ------
+    TypeError
+        An index that is not an integer.
+    DataError
+        An index out of range, or no index at all.
+    """
+    idx = []
+    for i in indices:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"indices must be integers; got {i!r} ({type(i).__name__}).")
+        if not -n_demos <= i < n_demos:
+            raise DataError(f"demo index {i} is out of range for {n_demos} demonstration(s); "
+                            f"use 0..{n_demos - 1}.")
+        idx.append(int(i))
+    if not idx:
+        raise DataError("indices must select at least one demonstration; got none.")
+    return idx
 
 
 def _make_times(pos: list[np.ndarray], times: Any, dt: float | None) -> list[np.ndarray]:

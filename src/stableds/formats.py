@@ -131,6 +131,8 @@ def load_lpvds_yaml(path: str | Path) -> LPVDS:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ModelFileError(f"{path} is not a valid YAML file ({exc}).") from None
+    except RecursionError:
+        raise ModelFileError(f"{path} nests too deeply to be an lpvDS YAML file.") from None
     if not isinstance(doc, dict):
         raise ModelFileError(f"{path} does not hold a YAML mapping of lpvDS keys.")
     missing = [k for k in REQUIRED_KEYS if k not in doc]

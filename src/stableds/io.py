@@ -31,9 +31,11 @@ from .exceptions import ModelFileError
 
 FORMAT = "stableds-model"
 SCHEMA_VERSION = 1
+#: Largest figure resolution written (a 6x5 inch figure at 2400 dpi is ~170 Mpixel).
+MAX_DPI = 2400
 
 __all__ = ["save", "load", "model_to_json", "model_from_json", "SCHEMA_VERSION",
-           "check_writable", "write_text", "save_figure", "save_rollout_csv"]
+           "check_writable", "check_figure_path", "write_text", "save_figure", "save_rollout_csv"]
 
 
 def check_writable(path: str | Path, overwrite: bool) -> Path:
@@ -45,10 +47,31 @@ def check_writable(path: str | Path, overwrite: bool) -> Path:
         ``path`` exists and ``overwrite`` is False.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path} is a folder; pass a file name to write to.")
     if path.exists() and not overwrite:
         raise FileExistsError(
             f"{path} already exists; choose another path or pass overwrite=True (--force)."
         )
+    return path
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
+
+
+def check_figure_path(path: str | Path, overwrite: bool) -> Path:
+    """:func:`check_writable` plus a file extension matplotlib can write.
+
+    Raises
+    ------
+    ValueError
+        No extension, or one that is not in ``FIGURE_FORMATS``.
+    """
+    path = check_writable(path, overwrite)
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in FIGURE_FORMATS:
+        raise ValueError(f"figure {path} has extension {path.suffix or '(none)'!r}; use one of "
+                         f"{', '.join('.' + f for f in FIGURE_FORMATS)}.")
     return path
 
 
@@ -106,6 +129,8 @@ def model_from_json(text: str, *, source: str = "model data") -> DynamicalSystem
     """
     try:
         doc = json.loads(text)
+    except RecursionError:
+        raise ModelFileError(f"{source} nests too deeply to be a stableds model file.") from None
     except json.JSONDecodeError as exc:
         raise ModelFileError(
             f"{source} is not valid JSON ({exc.msg} at line {exc.lineno}); the file is "
@@ -134,10 +159,10 @@ def save(model: DynamicalSystem, path: str | Path, *, overwrite: bool = False) -
     FileExistsError
         ``path`` exists and ``overwrite`` is False.
     """
-    path = check_writable(path, overwrite)
+    if not isinstance(model, DynamicalSystem):
+        raise TypeError(f"model must be a fitted stableds model; got {type(model).__name__}.")
     text = model_to_json(model)
-    path.write_text(text, encoding="utf-8")
-    return path
+    return write_text(path, text, overwrite=overwrite)
 
 
 def load(path: str | Path) -> DynamicalSystem:
@@ -151,6 +176,8 @@ def load(path: str | Path) -> DynamicalSystem:
         The file is corrupted, of another format or of an unknown schema version.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path} is a folder, not a model file; pass the .json file.")
     if not path.is_file():
         raise FileNotFoundError(f"model file {path} does not exist; check the path.")
     try:
@@ -170,8 +197,16 @@ def write_text(path: str | Path, text: str, *, overwrite: bool = False) -> Path:
 
 
 def save_figure(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: int = 120) -> Path:
-    """Write a matplotlib figure, refusing to replace an existing file unless ``overwrite``."""
-    path = check_writable(path, overwrite)
+    """Write a matplotlib figure, refusing to replace an existing file unless ``overwrite``.
+
+    Raises
+    ------
+    ValueError
+        ``dpi`` outside 1–2400 (a larger one asks for gigabytes of memory).
+    """
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or not 1 <= dpi <= MAX_DPI:
+        raise ValueError(f"dpi must be an integer from 1 to {MAX_DPI}; got {dpi!r}.")
+    path = check_figure_path(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path

@@ -28,6 +28,7 @@ from .demos import (
     _freeze,
     _make_times,
     _split_demos,
+    demo_indices,
     finite_differences,
     median_period,
 )
@@ -236,12 +237,7 @@ class PoseDemonstrations:
 
     def subset(self, indices: Sequence[int]) -> PoseDemonstrations:
         """The demonstrations at ``indices`` (same target)."""
-        idx = [int(i) for i in indices]
-        for i in idx:
-            if not -self.n_demos <= i < self.n_demos:
-                raise IndexError(f"demo index {i} out of range for {self.n_demos} demos")
-        if not idx:
-            raise DataError("indices must select at least one demonstration; got none.")
+        idx = demo_indices(indices, self.n_demos)
         pick = lambda seq: tuple(seq[i] for i in idx)  # noqa: E731
         return replace(self, positions=pick(self.positions), quaternions=pick(self.quaternions),
                        linear_velocities=pick(self.linear_velocities),

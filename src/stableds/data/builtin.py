@@ -366,7 +366,11 @@ def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs:
     if sep and scheme.lower() == "builtin":
         if kwargs:
             raise TypeError(f"builtin datasets take no options; got {sorted(kwargs)}.")
-        return load_builtin(rest)
+        demos = load_builtin(rest)
+        if kind == "pose" and isinstance(demos, Demonstrations):
+            raise DataError(f"{spec!r} holds positions, not poses; kind='pose' does not apply. "
+                            "Drop --kind pose, or use builtin:pose6d.")
+        return demos
     # "c:\\data.csv" is a path; "foo:bar" that is not a file is a mistyped scheme.
     if sep and len(scheme) > 1 and scheme.isalpha() and not Path(spec).exists():
         raise DataError(

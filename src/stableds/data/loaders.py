@@ -166,7 +166,7 @@ def _unreadable(file: Path, kind: str, exc: BaseException | str) -> DataError:
 
 def _numeric(file: Path, value: Any, what: str) -> np.ndarray:
     arr = np.asarray(value)
-    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.number):
+    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.number) or arr.dtype.kind == "c":
         raise DataError(
             f"{file}: {what} has dtype {arr.dtype}; expected numbers. Store it as a float array."
         )
@@ -263,6 +263,8 @@ def _csv_values(file: Path, header: list[str], rows: list[tuple[int, list[str]]]
             if c == demo_idx:
                 continue
             try:
+                if "_" in cell:  # Python's float() would read 3_0 as 30
+                    raise ValueError(cell)
                 out[r, c] = float(cell)
             except ValueError:
                 raise DataError(
@@ -421,7 +423,7 @@ def _read_mat(file: Path) -> _RawDemos:
             f"{file}: MATLAB v7.3 (HDF5) files are not supported ({exc}); re-save it in MATLAB "
             "with save(name, ..., '-v7')."
         ) from None
-    except (ValueError, TypeError, OSError, EOFError, MatReadError) as exc:
+    except (ValueError, TypeError, OSError, EOFError, IndexError, MatReadError) as exc:
         raise _unreadable(file, "a MATLAB .mat file", exc) from None
     variables = {k: v for k, v in mat.items() if not k.startswith("__")}
     dt = _scalar(file, variables["dt"], "variable 'dt'") if "dt" in variables else None

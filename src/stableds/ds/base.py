@@ -13,6 +13,7 @@ Conventions
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import Any, ClassVar
 
 import numpy as np
@@ -157,11 +158,145 @@ class DynamicalSystem:
             raise ModelFileError(f"{data['class']} state lacks the field(s) {missing}.")
         for name in target._state_attributes:
             setattr(model, name, data["state"][name])
-        model._after_load()
+        try:
+            model._check_state()
+            model._after_load()
+        except ModelFileError:
+            raise
+        except (ValueError, TypeError, IndexError, KeyError, AttributeError,
+                np.linalg.LinAlgError) as exc:
+            raise ModelFileError(
+                f"{data['class']} state is inconsistent ({exc}); the file was edited or is "
+                "corrupted. Re-create it with 'stableds fit'."
+            ) from None
         return model
+
+    def _check_state(self) -> None:
+        """Check learned state read from a file (shapes, finite values) before it is used.
+
+        Raises
+        ------
+        ModelFileError
+            Naming the field, what was expected and what was found.
+        """
+        state_array(self, "attractor_", ndim=1)
 
     def _after_load(self) -> None:
         """Recompute caches derived from the learned state."""
+
+
+#: Last points of the demos may spread at most this fraction of the data's extent before the
+#: attractor is considered impossible to infer.
+ATTRACTOR_SPREAD = 0.1
+
+
+def check_attractor_inferable(demos: Demonstrations) -> None:
+    """Refuse to infer the attractor as the mean end point when the demos end far apart.
+
+    Raises
+    ------
+    DataError
+        The end points spread more than ``ATTRACTOR_SPREAD`` of the data's extent.
+    """
+    last = np.array([p[-1] for p in demos.positions])
+    lo, hi = demos.bounding_box()
+    extent = float(np.linalg.norm(hi - lo))
+    spread = float(np.max(np.linalg.norm(last - last.mean(axis=0), axis=1)))
+    if spread > ATTRACTOR_SPREAD * extent:
+        raise DataError(
+            f"cannot infer the attractor: the demonstrations end up to {spread:.3g} apart from "
+            f"their mean end point, more than {ATTRACTOR_SPREAD:.0%} of the data extent "
+            f"({extent:.3g}). Pass attractor=[...] to fit, or trim the demos so they end at "
+            "the target.")
+
+
+def check_convergent_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
+                   demos: Demonstrations | None = None) -> int:
+    """Reject data from which no DS converging to the attractor can be learned.
+
+    Used by every stable method (SEDS, LPV-DS); returns the number of distinct positions.
+
+    Raises
+    ------
+    DataError
+        All positions at the attractor, all velocities zero, fewer than d + 2 distinct
+        positions, a demonstration that ends farther from the attractor than it starts, or
+        (without demonstration boundaries) every sample moving away from the attractor.
+
+    Warns
+    -----
+    UserWarning
+        More than half of the samples are exact duplicates, or more than half move away from
+        the attractor.
+    """
+    E = X - attractor
+    d = X.shape[1]
+    dist = np.linalg.norm(E, axis=1)
+    speed = np.linalg.norm(X_dot, axis=1)
+    if not np.any(dist > 0):
+        raise DataError("X: every position equals the attractor; the demonstrations must start "
+                        "away from the target.")
+    if not np.any(speed > 1e-12 * dist.max()):
+        raise DataError(
+            f"X_dot: all velocities are zero (max speed {speed.max():.3g}); a DS needs "
+            "moving demonstrations. Check how the velocities were computed (time stamps, dt)."
+        )
+    n_unique = len(np.unique(X, axis=0))
+    if n_unique < d + 2:
+        raise DataError(f"X has only {n_unique} distinct position(s); at least {d + 2} are needed "
+                        f"in {d}-D. Remove duplicated samples or record more data.")
+    n_dup = len(X) - len(np.unique(np.hstack([X, X_dot]), axis=0))
+    if n_dup > len(X) / 2:
+        warnings.warn(f"{n_dup} of {len(X)} samples are exact duplicates of others; they weigh "
+                      "the fit towards the repeated points.", UserWarning, stacklevel=3)
+    if demos is not None:
+        away = []
+        for m, pos in enumerate(demos.positions):
+            d0, d1 = np.linalg.norm(pos[0] - attractor), np.linalg.norm(pos[-1] - attractor)
+            if d1 > d0:
+                away.append(f"{m} ({d0:.3g} → {d1:.3g})")
+        if away:
+            raise DataError(
+                f"demonstration(s) {', '.join(away)} end farther from the attractor than they "
+                "start (distance start → end); a DS that converges to the attractor cannot "
+                "reproduce them. Check the attractor, or reverse or remove these demos.")
+    moving = (speed > 1e-12 * speed.max()) & (dist > 0)
+    outward = np.einsum("ni,ni->n", E[moving], X_dot[moving]) > 0
+    if outward.all():
+        raise DataError("every sample moves away from the attractor (x - x*)ᵀẋ > 0); a stable "
+                        "DS converging to the attractor cannot reproduce the data. Check the "
+                        "attractor and the sign of the velocities.")
+    if outward.mean() > 0.5:
+        warnings.warn(f"{outward.mean():.0%} of the samples move away from the attractor; the "
+                      "stable model will reproduce them poorly.", UserWarning, stacklevel=3)
+    return n_unique
+
+
+def state_array(model: Any, name: str, *, ndim: int | None = None,
+                shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """A learned attribute of a loaded model as a finite float array of the expected shape.
+
+    Raises
+    ------
+    ModelFileError
+        Not numeric, not finite, or not of the given number of dimensions / shape.
+    """
+    what = f"{type(model).__name__} field {name!r}"
+    value = getattr(model, name)
+    arr = np.asarray(value) if not isinstance(value, (bool, str, dict)) else None
+    if arr is None or arr.dtype.kind not in "fiub":
+        raise ModelFileError(f"{what} must be numeric; got {type(value).__name__} "
+                             f"{str(value)[:40]!r}. The file was edited or is corrupted.")
+    arr = arr.astype(float)
+    if (ndim is not None and arr.ndim != ndim) or (shape is not None and arr.shape != shape):
+        want = f"shape {shape}" if shape is not None else f"{ndim} dimension(s)"
+        raise ModelFileError(f"{what} must have {want}; got shape {arr.shape}. The file was "
+                             "edited or is corrupted.")
+    if not np.all(np.isfinite(arr)):
+        raise ModelFileError(f"{what} contains NaN, infinite or missing values. The file was "
+                             "edited or is corrupted.")
+    setattr(model, name, arr)
+    return arr
 
 
 def _training_data(demos: Any, X_dot: Any, attractor: Any
@@ -169,10 +304,13 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
     if isinstance(demos, Demonstrations):
         if X_dot is not None:
             raise TypeError("X_dot must not be given together with Demonstrations.")
+        if attractor is None:
+            check_attractor_inferable(demos)
         target = demos.attractor if attractor is None else attractor
         target = as_float_array(target, "attractor", ndim=1)
         if target.shape != (demos.n_dims,):
             raise DataError(f"attractor must have shape ({demos.n_dims},); got {target.shape}.")
+        _check_moving(demos.X_dot)
         return demos.X, demos.X_dot, target, demos
     if X_dot is None:
         raise TypeError(
@@ -190,7 +328,14 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         raise DataError(f"attractor must have shape ({X.shape[1]},); got {target.shape}.")
     if len(X) < 3:
         raise DataError(f"X has {len(X)} point(s); at least 3 are needed to fit a model.")
+    _check_moving(Xd)
     return X, Xd, target, None
+
+
+def _check_moving(X_dot: np.ndarray) -> None:
+    if not np.any(X_dot != 0):
+        raise DataError("X_dot: all velocities are zero; the demonstrations do not move. Check "
+                        "the time stamps or dt the velocities were computed from.")
 
 
 class LinearMixtureDS(DynamicalSystem):
@@ -223,6 +368,27 @@ class LinearMixtureDS(DynamicalSystem):
         self.b_ = np.asarray(b, dtype=float)
         self.attractor_ = np.asarray(attractor, dtype=float)
         self._after_load()
+
+    def _check_state(self) -> None:
+        """Shapes (K,), (K, d), (K, d, d), (K, d, d), (K, d), (d,); priors ≥ 0 summing to 1;
+        symmetric positive-definite covariances."""
+        d = state_array(self, "attractor_", ndim=1).shape[0]
+        K = state_array(self, "priors_", ndim=1).shape[0]
+        for name, shape in (("means_", (K, d)), ("covariances_", (K, d, d)), ("A_", (K, d, d)),
+                            ("b_", (K, d))):
+            state_array(self, name, shape=shape)
+        what = f"{type(self).__name__} field"
+        if K == 0 or np.any(self.priors_ < 0) or abs(float(self.priors_.sum()) - 1.0) > 1e-6:
+            raise ModelFileError(f"{what} 'priors_' must be K ≥ 1 non-negative weights summing "
+                                 f"to 1; got {np.array2string(self.priors_, precision=3)}.")
+        cov = self.covariances_
+        if not np.allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-10, atol=0.0):
+            raise ModelFileError(f"{what} 'covariances_' must be symmetric matrices.")
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise ModelFileError(f"{what} 'covariances_' holds a matrix that is not positive "
+                                 "definite. The file was edited or is corrupted.") from None
 
     def _after_load(self) -> None:
         for name in self._state_attributes:

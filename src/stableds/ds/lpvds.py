@@ -11,7 +11,6 @@ decoupled steps:
 from __future__ import annotations
 
 import time
-import warnings
 from typing import Any, ClassVar
 
 import numpy as np
@@ -28,74 +27,20 @@ from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
 from ..mixture import fit_clustering
 from ..mixture.gmm import CRITERIA
 from ..optim.lpv import LPV_CONSTRAINTS, learn_lpv_parameters
-from .base import LinearMixtureDS, mixture_cache, mixture_gamma
+from .base import (
+    LinearMixtureDS,
+    check_convergent_data,
+    mixture_cache,
+    mixture_gamma,
+    state_array,
+)
 
-__all__ = ["LPVDS", "check_lpv_data", "attractor_offsets"]
+__all__ = ["LPVDS", "attractor_offsets"]
 
 
 def attractor_offsets(A: np.ndarray, attractor: np.ndarray) -> np.ndarray:
     """b_k = −A_k x*, shape (K, d): every local system has its equilibrium at x*."""
     return -np.einsum("kij,j->ki", np.asarray(A, dtype=float), np.asarray(attractor, dtype=float))
-
-
-def check_lpv_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
-                   demos: Demonstrations | None = None) -> int:
-    """Reject data from which no stable LPV-DS can be learned; return the distinct positions.
-
-    Raises
-    ------
-    DataError
-        All positions at the attractor, all velocities zero, fewer than d + 2 distinct
-        positions, a demonstration that ends farther from the attractor than it starts, or
-        (without demonstration boundaries) every sample moving away from the attractor.
-
-    Warns
-    -----
-    UserWarning
-        More than half of the samples are exact duplicates, or more than half move away from
-        the attractor.
-    """
-    E = X - attractor
-    d = X.shape[1]
-    dist = np.linalg.norm(E, axis=1)
-    speed = np.linalg.norm(X_dot, axis=1)
-    if not np.any(dist > 0):
-        raise DataError("X: every position equals the attractor; the demonstrations must start "
-                        "away from the target.")
-    if not np.any(speed > 1e-12 * dist.max()):
-        raise DataError(
-            f"X_dot: all velocities are zero (max speed {speed.max():.3g}); an LPV-DS needs "
-            "moving demonstrations. Check how the velocities were computed (time stamps, dt)."
-        )
-    n_unique = len(np.unique(X, axis=0))
-    if n_unique < d + 2:
-        raise DataError(f"X has only {n_unique} distinct position(s); at least {d + 2} are needed "
-                        f"in {d}-D. Remove duplicated samples or record more data.")
-    n_dup = len(X) - len(np.unique(np.hstack([X, X_dot]), axis=0))
-    if n_dup > len(X) / 2:
-        warnings.warn(f"{n_dup} of {len(X)} samples are exact duplicates of others; they weigh "
-                      "the fit towards the repeated points.", UserWarning, stacklevel=3)
-    if demos is not None:
-        away = []
-        for m, pos in enumerate(demos.positions):
-            d0, d1 = np.linalg.norm(pos[0] - attractor), np.linalg.norm(pos[-1] - attractor)
-            if d1 > d0:
-                away.append(f"{m} ({d0:.3g} → {d1:.3g})")
-        if away:
-            raise DataError(
-                f"demonstration(s) {', '.join(away)} end farther from the attractor than they "
-                "start (distance start → end); a DS that converges to the attractor cannot "
-                "reproduce them. Check the attractor, or reverse or remove these demos.")
-    moving = (speed > 1e-12 * speed.max()) & (dist > 0)
-    outward = np.einsum("ni,ni->n", E[moving], X_dot[moving]) > 0
-    if outward.all():
-        raise DataError("every sample moves away from the attractor (x - x*)ᵀẋ > 0); a stable "
-                        "DS converging to the attractor cannot reproduce the data. Check the "
-                        "attractor and the sign of the velocities.")
-    if outward.mean() > 0.5:
-        warnings.warn(f"{outward.mean():.0%} of the samples move away from the attractor; the "
-                      "stable model will reproduce them poorly.", UserWarning, stacklevel=3)
-    return n_unique
 
 
 class LPVDS(LinearMixtureDS):
@@ -163,7 +108,7 @@ class LPVDS(LinearMixtureDS):
         check_option(self.constraint, "constraint", LPV_CONSTRAINTS)
         check_positive_float(self.eps, "eps")
         check_positive_int(self.max_joint_iter, "max_joint_iter")
-        n_unique = check_lpv_data(X, X_dot, attractor, demos)
+        n_unique = check_convergent_data(X, X_dot, attractor, demos)
         t0 = time.perf_counter()
         mix = self._cluster(X, X_dot, n_unique)
         t1 = time.perf_counter()
@@ -204,6 +149,13 @@ class LPVDS(LinearMixtureDS):
                                   n_components=self.n_components, k_max=k_max,
                                   reg_covar=self.reg_covar, n_init=self.n_init)
         return fit_clustering(self.clustering, X, X_dot, random_state=self.random_state)
+
+    def _check_state(self) -> None:
+        super()._check_state()
+        check_option(self.constraint, "constraint", LPV_CONSTRAINTS)
+        d = self.attractor_.shape[0]
+        state_array(self, "P_", shape=(d, d))
+        state_array(self, "margin_", shape=())
 
     def stability_certificate(self) -> StabilityCertificate:
         """QLF / P-QLF conditions recomputed from A_, b_, attractor_, P_ with numpy.

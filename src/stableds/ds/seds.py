@@ -16,7 +16,7 @@ from .._validation import (
     check_positive_int,
 )
 from ..demos import Demonstrations
-from ..exceptions import ConvergenceWarning, DataError, SolverError
+from ..exceptions import ConvergenceWarning, DataError, ModelFileError, SolverError
 from ..math.gaussian import gmm_log_likelihood
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
 from ..mixture.gmm import fit_gmm
@@ -32,11 +32,14 @@ from ..optim.seds import (
     solve_seds,
     with_far_field,
 )
-from .base import LinearMixtureDS, mixture_cache, mixture_velocity
+from .base import (
+    LinearMixtureDS,
+    check_convergent_data,
+    mixture_cache,
+    mixture_velocity,
+    state_array,
+)
 
-#: Last points of the demos may spread at most this fraction of the data's extent before the
-#: attractor is considered impossible to infer.
-ATTRACTOR_SPREAD = 0.1
 #: ``epsilon="auto"``: set-wide margin ε = AUTO_MARGIN · (RMS velocity / RMS position spread),
 #: a contraction floor of 1.5 % of the demonstrations' own rate, raised per component in
 #: proportion to the component's own rate (see the class docstring).
@@ -212,7 +215,7 @@ class SEDS(LinearMixtureDS):
         When ``demos`` is a :class:`Demonstrations` and ``attractor`` is not given, the
         attractor is ``demos.attractor``, which is only trusted when the demos' last points
         lie close together: their largest distance from their mean must not exceed
-        ``ATTRACTOR_SPREAD`` (10 %) of the diagonal of the data's bounding box.
+        ``stableds.ds.base.ATTRACTOR_SPREAD`` (10 %) of the diagonal of the data's bounding box.
 
         Raises
         ------
@@ -221,8 +224,6 @@ class SEDS(LinearMixtureDS):
         SolverError
             L-BFGS-B failed, or the fitted model does not pass its stability certificate.
         """
-        if isinstance(demos, Demonstrations) and attractor is None:
-            _check_attractor_inferable(demos)
         return super().fit(demos, X_dot, attractor=attractor)
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -239,6 +240,7 @@ class SEDS(LinearMixtureDS):
         check_positive_int(self.select_iter, "select_iter")
         check_positive_int(self.select_points, "select_points")
         tol = check_positive_float(self.tol, "tol")
+        check_convergent_data(X, X_dot, attractor, demos)
         n, d = X.shape
         candidates = _candidate_ks(self.n_components, self.k_range, n, d)
         sx = float(np.sqrt(np.mean(np.var(X, axis=0)))) or 1.0
@@ -365,6 +367,15 @@ class SEDS(LinearMixtureDS):
         check_is_fitted(self, self._state_attributes)
         return int(len(self.priors_)) - int(bool(self.far_field_))
 
+    def _check_state(self) -> None:
+        super()._check_state()
+        check_option(self.objective, "objective", OBJECTIVES)
+        state_array(self, "epsilon_", shape=())
+        state_array(self, "margins_", shape=self.priors_.shape)
+        if float(self.epsilon_) <= 0 or np.any(self.margins_ < float(self.epsilon_)):
+            raise ModelFileError(f"SEDS field 'epsilon_' must be > 0 and no larger than any of "
+                                 f"'margins_'; got {float(self.epsilon_)!r}.")
+
     def _after_load(self) -> None:
         super()._after_load()
         self.bic_scores_ = {int(k): float(v) for k, v in dict(self.bic_scores_).items()}
@@ -427,16 +438,3 @@ def _candidate_ks(n_components: Any, k_range: Any, n: int, d: int) -> list[int]:
             f"n_components={k} needs at least {_points_needed(k, d)} points in {d}-D "
             f"({2 * d + 1} per component); got {n}. Use fewer components or more data.")
     return [k]
-
-
-def _check_attractor_inferable(demos: Demonstrations) -> None:
-    last = np.array([p[-1] for p in demos.positions])
-    lo, hi = demos.bounding_box()
-    extent = float(np.linalg.norm(hi - lo))
-    spread = float(np.max(np.linalg.norm(last - last.mean(axis=0), axis=1)))
-    if spread > ATTRACTOR_SPREAD * extent:
-        raise DataError(
-            f"cannot infer the attractor: the demonstrations end up to {spread:.3g} apart from "
-            f"their mean end point, more than {ATTRACTOR_SPREAD:.0%} of the data extent "
-            f"({extent:.3g}). Pass attractor=[...] to fit, or trim the demos so they end at "
-            "the target.")

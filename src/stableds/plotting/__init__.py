@@ -153,7 +153,11 @@ def plot_model(model: Any, demos: Demonstrations | None = None, *,
         Component of each demo point, to colour the points by component.
     """
     d = model.attractor_.shape[0]
+    if d == 1:
+        return _plot_model_1d(model, demos, reproductions, title)
     if d != 2:
+        if d > 3:
+            title = f"{title or type(model).__name__} (first 3 of {d} coordinates)"
         return plot_trajectories_3d(demos, reproductions, target=model.attractor_, title=title)
     fig = None
     if ax is None:
@@ -172,6 +176,38 @@ def plot_model(model: Any, demos: Demonstrations | None = None, *,
     ax.set_title(title or type(model).__name__)
     ax.legend(loc="best", fontsize=7)
     return fig if fig is not None else ax.figure
+
+
+def _plot_model_1d(model: Any, demos: Demonstrations | None,
+                   reproductions: Sequence[np.ndarray] | None, title: str | None):
+    """1-D: the field f(x) with the demonstrated (x, ẋ), and x against time."""
+    fig = _figure(figsize=(9.6, 4.2), layout="constrained")
+    ax_f, ax_t = fig.subplots(1, 2)
+    pts = [model.attractor_[None, :]]
+    if demos is not None:
+        pts.append(demos.X)
+    pts += [np.asarray(r) for r in reproductions or ()]
+    lo, hi = float(min(p.min() for p in pts)), float(max(p.max() for p in pts))
+    pad = 0.1 * (hi - lo) or 1.0
+    xs = np.linspace(lo - pad, hi + pad, 400)
+    ax_f.plot(xs, model.predict(xs[:, None])[:, 0], color="tab:blue", label="f(x)")
+    ax_f.axhline(0.0, color="0.6", lw=0.8)
+    ax_f.plot(model.attractor_[0], 0.0, "k*", ms=12, label="attractor")
+    if demos is not None:
+        ax_f.plot(demos.X[:, 0], demos.X_dot[:, 0], ".", color="0.3", ms=2, label="demonstrations")
+        for k, (p, _, t) in enumerate(demos):
+            ax_t.plot(t, p[:, 0], **DEMO_STYLE, label="demonstrations" if k == 0 else None)
+    for k, path in enumerate(reproductions or ()):
+        ax_t.plot(np.arange(len(path)), path[:, 0], **REPRO_STYLE,
+                  label="reproductions (steps)" if k == 0 else None)
+    ax_f.set_xlabel("x")
+    ax_f.set_ylabel("ẋ")
+    ax_t.set_xlabel("t [s] / step")
+    ax_t.set_ylabel("x")
+    for ax in (ax_f, ax_t):
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(title or type(model).__name__)
+    return fig
 
 
 def plot_trajectories_3d(demos: Demonstrations | None, reproductions: Sequence[np.ndarray] | None,
