@@ -202,6 +202,8 @@ def test_bad_inputs_found_by_the_audit(gmr_model, tmp_path, capsys):
                  "-o", str(tmp_path / "p.png"), "--dpi", "100000")
     expect_error(capsys, "holds positions, not poses", "fit", "builtin:sshape2d", "--kind",
                  "pose", "-o", str(tmp_path / "m.json"))
+    expect_error(capsys, "--seed must be a non-negative integer; got '-1'", "fit",
+                 "builtin:sshape2d", "--seed", "-1", "-o", str(tmp_path / "m.json"))
     expect_error(capsys, "methods is empty", "bench", "--methods", "", "--datasets",
                  "builtin:sshape2d", "-o", str(tmp_path / "b"))
     expect_error(capsys, "given more than once", "bench", "--methods", "gmr,gmr",

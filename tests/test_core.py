@@ -260,3 +260,14 @@ def test_every_method_refuses_an_uninferable_attractor_and_still_data(method):
     still = Demonstrations.from_arrays([np.ones((10, 2)), np.ones((10, 2))])
     with pytest.raises(DataError, match="X_dot: all velocities are zero"):
         make_model(method).fit(still)
+
+
+def test_time_and_scale_errors_name_the_argument():
+    pos = np.random.default_rng(0).normal(size=(20, 2))
+    with pytest.raises(DataError, match="dt must be a positive number of seconds; got 'a'"):
+        Demonstrations.from_arrays(pos, dt="a")
+    with pytest.raises(DataError, match="times must hold one time vector per demonstration"):
+        Demonstrations.from_arrays(pos, times=3.0)
+    huge = np.array([[0.0, 0.0], [1.7e308, 1.7e308], [-1.7e308, -1.7e308], [0.0, 0.0]])
+    with pytest.raises(DataError, match="velocities computed from the positions overflow"):
+        Demonstrations.from_arrays(huge)

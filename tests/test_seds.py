@@ -90,9 +90,11 @@ FAR = FarField(weight=0.05, spread=3.0, rate=0.7, cond_var=0.5)
 @pytest.mark.parametrize("far", [None, FAR])
 @pytest.mark.parametrize("objective", ["mse", "likelihood"])
 @pytest.mark.parametrize("d", [2, 3])
-def test_gradient_matches_finite_differences(objective, d, far):
+@pytest.mark.parametrize("size_scale", [0.0, 2.0])
+def test_gradient_matches_finite_differences(objective, d, far, size_scale):
     rng = np.random.default_rng(d)
-    layout = SedsLayout(3, d, objective, margin=0.05, reg=1e-3, far=far)
+    layout = SedsLayout(3, d, objective, margin=(0.05, 0.1, 0.2), reg=1e-3, far=far,
+                        size_scale=size_scale)
     theta = 0.5 * rng.normal(size=layout.size)
     X, V = rng.normal(size=(40, d)), rng.normal(size=(40, d))
     J, g = seds_objective(theta, layout, X, V)
@@ -124,7 +126,7 @@ def test_objective_matches_brute_force(objective, far):
        objective=st.sampled_from(["mse", "likelihood"]), scale=st.floats(0.1, 1.5))
 def test_parametrization_always_feasible(seed, d, K, objective, scale):
     margin = 0.03
-    layout = SedsLayout(K, d, objective, margin=margin, reg=1e-4)
+    layout = SedsLayout(K, d, objective, margin=margin, reg=1e-4, size_scale=seed % 3)
     theta = scale * np.random.default_rng(seed).normal(size=layout.size)
     p = unpack_parameters(theta, layout)
     jm, jc = joint_gaussians(p)
@@ -133,7 +135,8 @@ def test_parametrization_always_feasible(seed, d, K, objective, scale):
     assert np.all(np.linalg.eigvalsh(p.cov_x) >= 1e-4 * (1 - 1e-6))
     assert np.all(np.linalg.eigvalsh(jc) > 0)                                    # (c)
     sym = p.A + np.swapaxes(p.A, 1, 2)
-    assert np.all(np.linalg.eigvalsh(sym).max(axis=1) <= -margin * (1 - 1e-9))   # (b)
+    grown = margin * (1 + (seed % 3) * np.trace(p.cov_x, axis1=1, axis2=2) / d)
+    assert np.all(np.linalg.eigvalsh(sym).max(axis=1) <= -grown * (1 - 1e-9))   # (b)
     # (a): μ_ẋ = A μ_x in the attractor frame, i.e. b = μ_ẋ − A μ_x = −A x* = 0.
     _, _, A, b = gmr_linear_parameters(jm, jc, d)
     assert np.allclose(A, p.A, atol=1e-8 * max(1.0, np.abs(p.A).max()))

@@ -95,6 +95,16 @@ def _check_output(path: Path, force: bool) -> None:
     check_writable(path, force)
 
 
+def _seed(text: str) -> int:
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = -1
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer; got {text!r}")
+    return seed
+
+
 def _components(text: str | None) -> int | str | None:
     if text is None:
         return None
@@ -421,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-k", default=None, metavar="K",
                    help="number of Gaussians, or bic/aic (default: the method's own rule)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.json)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     data_opts(p)
 

@@ -119,8 +119,13 @@ class Demonstrations:
                 )
         tim = _make_times(pos, times, dt)
         if velocities is None:
-            vel = tuple(finite_differences(p, t, method=velocity_method)
-                        for p, t in zip(pos, tim, strict=True))
+            with np.errstate(over="ignore", invalid="ignore"):
+                vel = tuple(finite_differences(p, t, method=velocity_method)
+                            for p, t in zip(pos, tim, strict=True))
+            if not all(np.all(np.isfinite(v)) for v in vel):
+                raise DataError(
+                    "velocities computed from the positions overflow (values near the float "
+                    "limit); rescale the positions, e.g. to metres or millimetres.")
         else:
             vel = _split_demos(velocities, "velocities")
             if len(vel) != len(pos):
@@ -270,10 +275,16 @@ def demo_indices(indices: Sequence[int], n_demos: int) -> list[int]:
 
 def _make_times(pos: list[np.ndarray], times: Any, dt: float | None) -> list[np.ndarray]:
     if times is None:
-        step = 1.0 if dt is None else float(dt)
-        if not np.isfinite(step) or step <= 0:
+        try:
+            step = 1.0 if dt is None else float(dt)
+        except (TypeError, ValueError):
+            step = float("nan")
+        if isinstance(dt, bool) or not np.isfinite(step) or step <= 0:
             raise DataError(f"dt must be a positive number of seconds; got {dt!r}.")
         return [np.arange(len(p)) * step for p in pos]
+    if np.ndim(times) == 0 or isinstance(times, (str, bytes)):
+        raise DataError(f"times must hold one time vector per demonstration; got {times!r}. "
+                        "For a fixed sampling period pass dt= instead.")
     if isinstance(times, np.ndarray) and times.ndim == 1 and len(pos) == 1:
         times = [times]
     if isinstance(times, np.ndarray) and times.ndim == 2:

@@ -48,6 +48,8 @@ AUTO_MARGIN = 0.015
 FAR_WEIGHT = 1e-6
 #: ... and its spread, in RMS distances of the data to the attractor.
 FAR_SPREAD = 10.0
+#: ``epsilon="auto"``: margins grow with the component's size (see ``SedsLayout.size_scale``).
+SIZE_MARGIN = 0.0
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -286,9 +288,10 @@ class SEDS(LinearMixtureDS):
             gmm = fit_gmm(np.hstack([E, V]), k, reg_covar=reg, n_init=self.n_init,
                           random_state=self.random_state)
             margins = self._margins(gmm, eps_s)
-            init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins, reg)
+            init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins, reg,
+                                          SIZE_MARGIN)
             result = solve_seds(E, V, init, objective=objective, margin=margins, reg=reg,
-                                max_iter=max_iter, tol=tol, far=far)
+                                max_iter=max_iter, tol=tol, far=far, size_scale=SIZE_MARGIN)
             return result, {}, result.n_iter
         step = _thinning_step(n, d, candidates[-1], self.select_points)
         Es, Vs = E[::step], V[::step]
@@ -302,9 +305,9 @@ class SEDS(LinearMixtureDS):
                           random_state=self.random_state)
             margins[k] = self._margins(gmm, eps_s)
             init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins[k],
-                                          reg)
+                                          reg, SIZE_MARGIN)
             fits[k] = solve_seds(Es, Vs, init, objective=objective, margin=margins[k], reg=reg,
-                                 max_iter=budget, tol=tol, far=far)
+                                 max_iter=budget, tol=tol, far=far, size_scale=SIZE_MARGIN)
             scores[k] = seds_bic(fits[k].value, n, k, d, objective)
             rises = rises + 1 if len(scores) > 1 and scores[k] > scores[k - 1] else 0
             if rises >= SELECT_PATIENCE:
@@ -315,7 +318,7 @@ class SEDS(LinearMixtureDS):
         if step > 1 or not result.converged:
             result = solve_seds(E, V, result.params, objective=objective, margin=margins[best],
                                 reg=reg, max_iter=max(max_iter - n_iter, 1), tol=tol,
-                                far=far)
+                                far=far, size_scale=SIZE_MARGIN)
             n_iter += result.n_iter
         return result, scores, n_iter
 

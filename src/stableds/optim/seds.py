@@ -150,6 +150,11 @@ class SedsLayout:
         δ: floor added to Σ_x (and C for the likelihood).
     far : FarField, optional
         A fixed extra component; the learned priors then sum to 1 − far.weight.
+    size_scale : float, default 0
+        s ≥ 0: the margin grows with the component's size,
+        ε_k(Σ_k) = ε_k · (1 + s · tr Σ_k / d) (data scaled to unit RMS spread, so a component
+        as wide as the data has tr Σ_k / d ≈ 1). A wide component must then contract
+        faster: it cannot spread a slow field over the space around the data.
     """
 
     n_components: int
@@ -158,11 +163,17 @@ class SedsLayout:
     margin: float | tuple[float, ...]
     reg: float
     far: FarField | None = None
+    size_scale: float = 0.0
 
     @property
     def margins(self) -> np.ndarray:
-        """ε_k of every component, shape (K,)."""
+        """The base ε_k of every component, shape (K,)."""
         return np.broadcast_to(np.asarray(self.margin, dtype=float), (self.n_components,))
+
+    def margins_for(self, cov_x: np.ndarray) -> np.ndarray:
+        """ε_k(Σ_k) of components with position covariances ``cov_x`` (K, d, d), shape (K,)."""
+        size = np.trace(cov_x, axis1=1, axis2=2) / self.n_dims
+        return self.margins * (1.0 + self.size_scale * size)
 
     @property
     def n_tri(self) -> int:
@@ -237,12 +248,13 @@ def _decode(theta: np.ndarray, layout: SedsLayout) -> dict[str, np.ndarray]:
     L = _tri_from_vec(theta[blk["L"]], K, d, log_diag=True)
     B = _tri_from_vec(theta[blk["B"]], K, d, log_diag=False)
     S = _tri_from_vec(theta[blk["S"]], K, d, log_diag=False, strict=True)
+    cov_x = L @ np.swapaxes(L, 1, 2) + layout.reg * eye
+    eps = layout.margins_for(cov_x)
     out = {
         "log_softmax": w - (w.max() + np.log(np.sum(np.exp(w - w.max())))),
         "m": theta[blk["m"]].reshape(K, d),
-        "L": L, "B": B,
-        "cov_x": L @ np.swapaxes(L, 1, 2) + layout.reg * eye,
-        "A": -(B @ np.swapaxes(B, 1, 2) + 0.5 * layout.margins[:, None, None] * eye)
+        "L": L, "B": B, "cov_x": cov_x, "eps": eps,
+        "A": -(B @ np.swapaxes(B, 1, 2) + 0.5 * eps[:, None, None] * eye)
         + S - np.swapaxes(S, 1, 2),
     }
     out["log_pi"] = out["log_softmax"] + (np.log1p(-layout.far.weight) if layout.far else 0.0)
@@ -287,7 +299,7 @@ def pack_parameters(params: SedsParams, layout: SedsLayout) -> np.ndarray:
     d = layout.n_dims
     eye = np.eye(d)
     L = _chol(params.cov_x - layout.reg * eye, "cov_x")
-    M = -symmetrize(params.A) - 0.5 * layout.margins[:, None, None] * eye
+    M = -symmetrize(params.A) - 0.5 * layout.margins_for(params.cov_x)[:, None, None] * eye
     if np.linalg.eigvalsh(M).min() < -1e-9 * max(1.0, float(np.abs(M).max())):
         raise ValueError("params.A violates A + Aᵀ ⪯ -margin·I; transform it first with "
                          "feasible_initial_guess.")
@@ -416,6 +428,9 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
     grads["w"] = G_pi - np.exp(p["log_softmax"]) * G_pi.sum()
     grads["m"] = np.einsum("kn,kdn->kd", g, zx).ravel()
     gS = _cov_grad(g, zx, prec_x)
+    if layout.size_scale:  # ε_k(Σ_k) enters A_k as −½ε_k I
+        dJ_deps = -0.5 * np.trace(gA, axis1=1, axis2=2)
+        gS = gS + (dJ_deps * layout.margins * layout.size_scale / d)[:, None, None] * np.eye(d)
     grads["L"] = _tri_grad(2.0 * gS @ p["L"], p["L"], log_diag=True)
     grads["B"] = _tri_grad(-(gA + np.swapaxes(gA, 1, 2)) @ p["B"], p["B"], log_diag=False)
     grads["S"] = _tri_grad(gA - np.swapaxes(gA, 1, 2), gA, log_diag=False, strict=True)
@@ -429,8 +444,8 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
 
 # -- initialization -------------------------------------------------------------------------
 def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
-                           joint_covs: np.ndarray, margin: float | np.ndarray, reg: float
-                           ) -> SedsParams:
+                           joint_covs: np.ndarray, margin: float | np.ndarray, reg: float,
+                           size_scale: float = 0.0) -> SedsParams:
     """Turn an EM fit of the joint GMM into a feasible SEDS starting point (seed 001, eq. 11).
 
     Works in the attractor frame (x* = 0). Per component:
@@ -449,13 +464,16 @@ def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
     weights : ndarray (K,)
     joint_means : ndarray (K, 2d)
     joint_covs : ndarray (K, 2d, 2d)
-    margin : float
-        ε of A + Aᵀ ⪯ −εI.
+    margin : float or ndarray (K,)
+        ε (or ε_k) of A + Aᵀ ⪯ −εI.
     reg : float
         δ, the covariance floor of :class:`SedsLayout`.
+    size_scale : float
+        s of :class:`SedsLayout`: the margin used is ε_k (1 + s tr Σ_k / d).
     """
     d = joint_means.shape[1] // 2
     cov_x = nearest_spd(joint_covs[:, :d, :d], min_eig=2.0 * reg)
+    margin = np.reshape(margin, (-1,)) * (1.0 + size_scale * np.trace(cov_x, axis1=1, axis2=2) / d)
     cov_vx = joint_covs[:, d:, :d]
     A = np.swapaxes(np.linalg.solve(cov_x, np.swapaxes(cov_vx, 1, 2)), 1, 2)
     H = symmetrize(A)
@@ -498,7 +516,8 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
 # -- solver ---------------------------------------------------------------------------------
 def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective: str,
                margin: float | np.ndarray, reg: float, max_iter: int = 500,
-               tol: float = 1e-4, far: FarField | None = None) -> SedsResult:
+               tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0
+               ) -> SedsResult:
     """Minimize the SEDS objective from a feasible ``init`` by L-BFGS-B on :func:`pack_parameters`.
 
     Parameters
@@ -510,6 +529,8 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     objective : {"mse", "likelihood"}
     margin, reg : float
         ε and δ of :class:`SedsLayout`.
+    size_scale : float
+        s of :class:`SedsLayout` (margins that grow with the component's size).
     far : FarField, optional
         A fixed extra component taken into account by the objective; ``result.params`` holds
         the learned components only (priors summing to 1 − far.weight), see
@@ -529,7 +550,7 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     """
     K, d = init.weights.shape[0], X.shape[1]
     margin = float(margin) if np.ndim(margin) == 0 else tuple(float(m) for m in margin)
-    layout = SedsLayout(K, d, objective, margin, reg, far)
+    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale)
     theta0 = pack_parameters(init, layout)
     C = init.cond_cov
 
@@ -591,7 +612,7 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     params = unpack_parameters(theta, layout, C)
     return SedsResult(params=params, value=float(J), initial_value=float(J0), n_iter=n_iter,
                       converged=status == 0, status=status, message=message,
-                      margins=layout.margins.copy())
+                      margins=layout.margins_for(params.cov_x))
 
 
 def with_far_field(params: SedsParams, far: FarField | None) -> SedsParams:
