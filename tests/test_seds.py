@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.optimize import approx_fprime
 
 from stableds.demos import Demonstrations
+from stableds.ds.base import mixture_cache, mixture_velocity
 from stableds.ds.seds import SEDS, SELECT_PATIENCE, _thinning_step
 from stableds.exceptions import ConvergenceWarning, DataError, SolverError
 from stableds.io import model_from_json, model_to_json
@@ -20,7 +21,10 @@ from stableds.optim.seds import (
     STALL_WINDOW,
     FarField,
     SedsLayout,
+    SedsParams,
+    SedsResult,
     component_margins,
+    drop_unused_components,
     feasible_initial_guess,
     joint_gaussians,
     pack_parameters,
@@ -200,8 +204,9 @@ def _wave_demos(n_demos: int = 3, T: int = 150) -> Demonstrations:
 @pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
 def test_bic_lets_k_grow_only_where_it_helps():
     wave = SEDS(n_components="bic", k_range=(1, 6), random_state=0).fit(_wave_demos())
-    assert wave.n_components_ >= 3
-    assert wave.n_components_ == min(wave.bic_scores_, key=wave.bic_scores_.get)
+    chosen = min(wave.bic_scores_, key=wave.bic_scores_.get)
+    # Components no training point belongs to are dropped after the solve.
+    assert 3 <= wave.n_components_ <= chosen
     assert wave.bic_scores_[wave.n_components_] < wave.bic_scores_[1]
     # One linear DS plus 5 % velocity noise: extra components only fit noise.
     rng = np.random.default_rng(0)
@@ -324,16 +329,20 @@ def _arriving_demos() -> Demonstrations:
 
 
 def test_auto_margins_raise_the_floor_where_motion_is_fast():
-    auto = SEDS(n_components=4, far_field=False, random_state=0).fit(_arriving_demos())
+    demos = _arriving_demos()
+    auto = SEDS(n_components=4, far_field=False, random_state=0).fit(demos)
     assert auto.margins_.shape == (4,) and np.all(auto.margins_ >= auto.epsilon_ * (1 - 1e-9))
     top = np.linalg.eigvalsh(auto.A_ + np.swapaxes(auto.A_, 1, 2)).max(axis=1)
     assert np.all(top <= -auto.margins_ * (1 - 1e-6))
     assert auto.stability_certificate().holds
     # Speed is constant, so a component's rate grows as its distance to x* shrinks: the
-    # nearest component gets the highest floor, the farthest keeps the set-wide one.
+    # nearest component gets the highest floor, the farthest keeps the set-wide one, grown
+    # only by its size: ε (1 + tr Σ_k / (d s²)), s² the data's mean variance.
     order = np.argsort(np.linalg.norm(auto.means_ - auto.attractor_, axis=1))
     assert auto.margins_[order[0]] > 2.0 * auto.margins_[order[-1]]
-    assert auto.margins_[order[-1]] == pytest.approx(auto.epsilon_, rel=1e-5)
+    far = order[-1]
+    size = np.trace(auto.covariances_[far]) / (2 * np.mean(np.var(demos.X, axis=0)))
+    assert auto.margins_[far] == pytest.approx(auto.epsilon_ * (1 + size), rel=1e-5)
 
 
 def test_float_epsilon_is_one_floor_for_all(demos2d):
@@ -440,17 +449,20 @@ def test_far_field_sends_far_starts_straight_to_the_target(demos2d):
     def rmse(m):
         return np.sqrt(np.mean((m.predict(demos2d.X) - demos2d.X_dot) ** 2))
     assert rmse(model) <= 1.05 * rmse(plain)
-    # ... far away it takes over: the field points at x* at the set's own rate.
+    # ... far away it takes over: the field points at x* at the set's own rate. (Along the
+    # axis of the long component of this spiral, σ ≈ 7.5 spreads, the learned field still
+    # shares the responsibility 50 spreads out; 200 spreads out only the far field is left.)
     spread = np.sqrt(np.mean(np.var(demos2d.X, axis=0)))
     rate = np.sqrt(np.mean(demos2d.X_dot ** 2)) / spread
     angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    far = model.attractor_ + 50 * spread * np.c_[np.cos(angles), np.sin(angles)]
+    far = model.attractor_ + 200 * spread * np.c_[np.cos(angles), np.sin(angles)]
     f = model.predict(far)
     home = model.attractor_ - far
     cos = np.sum(f * home, axis=1) / (np.linalg.norm(f, axis=1) * np.linalg.norm(home, axis=1))
     assert np.all(cos > 0.999)
     assert np.allclose(np.linalg.norm(f, axis=1), rate * np.linalg.norm(home, axis=1), rtol=1e-3)
-    res = rollout(model, far, dt=0.05 / rate, max_steps=2000)   # 100 set time constants
+    res = rollout(model, model.attractor_ + (far - model.attractor_) / 4, dt=0.05 / rate,
+                  max_steps=2000)   # 100 set time constants
     assert all(res.converged)
     assert model.stability_certificate().holds
     assert model.margins_[-1] == pytest.approx(2 * rate, rel=1e-9)
@@ -552,3 +564,31 @@ def test_abnormal_solver_stop_is_a_solver_error(demos2d, monkeypatch):
         SEDS(n_components=2).fit(demos2d)
     assert info.value.status == "ABNORMAL_TERMINATION_IN_LNSRCH"
     assert info.value.solver == "L-BFGS-B"
+
+
+@pytest.mark.parametrize("far", [None, FAR])
+def test_components_no_point_belongs_to_are_dropped(far):
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(300, 2))
+    eye = np.broadcast_to(np.eye(2), (3, 2, 2))
+    A = np.stack([-np.eye(2), -2 * np.eye(2), -0.01 * np.eye(2)])
+    params = SedsParams(weights=np.array([0.5, 0.45, 0.05]) * (1 - (far.weight if far else 0)),
+                        means=np.array([[0.5, 0.0], [-0.5, 0.0], [40.0, 40.0]]),
+                        cov_x=0.5 * eye.copy(), A=A, cond_cov=eye.copy())
+    result = SedsResult(params=params, value=1.0, initial_value=2.0, n_iter=3, converged=True,
+                        status=0, message="", margins=np.array([0.1, 0.2, 0.3]))
+    kept, far_kept, n_dropped = drop_unused_components(result, X, far, min_responsibility=1e-3)
+    assert n_dropped == 1 and kept.params.n_components == 2
+    np.testing.assert_array_equal(kept.margins, [0.1, 0.2])
+    total = kept.params.weights.sum() + (far_kept.weight if far else 0.0)
+    assert total == pytest.approx(1.0, rel=1e-12)
+
+    def field(p, far):
+        q = with_far_field(p, far)
+        return mixture_velocity(X, mixture_cache(q.weights, q.means, q.cov_x, q.A,
+                                                 np.zeros(q.means.shape)))
+
+    np.testing.assert_allclose(field(kept.params, far_kept), field(params, far), rtol=1e-9,
+                               atol=1e-12)
+    same, _, none = drop_unused_components(kept, X, far_kept, min_responsibility=1e-3)
+    assert none == 0 and same is kept

@@ -282,7 +282,8 @@ def _make_times(pos: list[np.ndarray], times: Any, dt: float | None) -> list[np.
         if isinstance(dt, bool) or not np.isfinite(step) or step <= 0:
             raise DataError(f"dt must be a positive number of seconds; got {dt!r}.")
         return [np.arange(len(p)) * step for p in pos]
-    if np.ndim(times) == 0 or isinstance(times, (str, bytes)):
+    if isinstance(times, (str, bytes, int, float, np.number)) or (
+            isinstance(times, np.ndarray) and times.ndim == 0):
         raise DataError(f"times must hold one time vector per demonstration; got {times!r}. "
                         "For a fixed sampling period pass dt= instead.")
     if isinstance(times, np.ndarray) and times.ndim == 1 and len(pos) == 1:

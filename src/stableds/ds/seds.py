@@ -26,6 +26,7 @@ from ..optim.seds import (
     SedsParams,
     SedsResult,
     component_margins,
+    drop_unused_components,
     feasible_initial_guess,
     joint_gaussians,
     seds_bic,
@@ -40,16 +41,20 @@ from .base import (
     state_array,
 )
 
-#: ``epsilon="auto"``: set-wide margin ε = AUTO_MARGIN · (RMS velocity / RMS position spread),
-#: a contraction floor of 1.5 % of the demonstrations' own rate, raised per component in
-#: proportion to the component's own rate (see the class docstring).
-AUTO_MARGIN = 0.015
+#: ``epsilon="auto"``: set-wide margin ε = AUTO_MARGIN[objective] · (RMS velocity / RMS
+#: position spread), a contraction floor of 0.5 % (MSE) or 1.5 % (likelihood) of the
+#: demonstrations' own rate, raised per component in proportion to the component's own rate
+#: and size (see the class docstring).
+AUTO_MARGIN = {"mse": 0.005, "likelihood": 0.015}
 #: ``far_field=True``: prior weight of the fixed far-field component ...
 FAR_WEIGHT = 1e-6
 #: ... and its spread, in RMS distances of the data to the attractor.
 FAR_SPREAD = 10.0
 #: ``epsilon="auto"``: margins grow with the component's size (see ``SedsLayout.size_scale``).
-SIZE_MARGIN = 0.0
+SIZE_MARGIN = 1.0
+#: Learned components that fewer than this many training points (in summed responsibility)
+#: belong to are dropped after the solve (see ``optim.seds.drop_unused_components``).
+MIN_RESPONSIBILITY = 1e-3
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -112,17 +117,28 @@ class SEDS(LinearMixtureDS):
         data move tangentially or away from x* end up with their symmetric part at the floor,
         so the floor trades accuracy (ė grows with it: its limit is the outward-moving fraction
         of the data) against how fast such regions are left. ``"auto"`` sets the set-wide ε to
-        1.5 % of the demonstrations' rate RMS(ẋ)/RMS-spread(x) and raises it per component in
-        proportion to the component's own rate, ε_k = ε · max(1, ρ_k / ρ) with ρ_k its RMS speed
-        over the RMS distance of its points to x* (:func:`~stableds.optim.seds.component_margins`,
-        from the EM initialization). The raise matters near the target: there the demonstrated
-        motion is fast for its distance, but starts that arrive from a side without data met
-        a component contracting at the set-wide floor and crawled in (LASA Worm trained on 4
-        demonstrations: 31 % of grid starts still 1-6 mm away after 200 s with one 2 % floor,
-        all converged with the per-component floors). A single set-wide 1 % floor already left
-        grid starts circling for longer than 40 demonstration durations on some shapes, while
-        10 % costs about 0.25 in velocity RMSE. A float ``epsilon`` gives every component that
-        floor (ε_k = ε).
+        0.5 % of the demonstrations' rate RMS(ẋ)/RMS-spread(x) (1.5 % for the likelihood,
+        whose fit does not see the field: at 0.5 % 2 of 16 starts 10× away from LASA
+        DoubleBendedLine were still short of the target after 200 s) and raises it per component in
+        proportion to the component's own rate and to its size,
+        ε_k = ε · max(1, ρ_k / ρ) · (1 + tr Σ_k / (d s²)), with ρ_k its RMS speed over the RMS
+        distance of its points to x* (:func:`~stableds.optim.seds.component_margins`, from the
+        EM initialization) and s the data's RMS spread. The rate factor matters near the
+        target: there the demonstrated motion is fast for its distance, but starts that arrive
+        from a side without data met a component contracting at the set-wide floor and crawled
+        in (LASA Worm trained on 4 demonstrations: 31 % of grid starts still 1-6 mm away after
+        200 s with one 2 % floor). The size factor is part of the parametrization (it follows
+        Σ_k during the optimization, see :class:`~stableds.optim.seds.SedsLayout`): a
+        component that grows as wide as the data must contract twice as fast, so it cannot
+        lay a slow field over the space around the data (LASA Snake: one such component,
+        σ 51 mm along its axis, left grid starts creeping at 0.1 mm/s). Learned components
+        that no training point belongs to (summed responsibility below 1e-3) are dropped after
+        the optimization (:func:`~stableds.optim.seds.drop_unused_components`): they do not
+        change the fit but can own a region off the data (LASA DoubleBendedLine, seed 1:
+        67 % of grid starts stuck by one). With both, the 0.5 % floor keeps 100 % grid
+        convergence on the 26 LASA shapes for three seeds and lowers ė from 0.0665 (1.5 %,
+        without them) to 0.064-0.065. A float ``epsilon`` gives every component that floor
+        (ε_k = ε, no rate or size factor).
 
     Far field
         Far from the data, GMR is governed by whichever learned component decays slowest, and
@@ -153,8 +169,8 @@ class SEDS(LinearMixtureDS):
     objective : {"mse", "likelihood"}, default "mse"
     epsilon : float or "auto", default "auto"
         Stability margin in the data's units (1/time): every A_k + A_kᵀ ⪯ −ε I. ``"auto"``
-        uses ε = 0.015 · RMS(ẋ) / RMS-spread(x), raised per component (see "Stability
-        margins" above).
+        uses ε = 0.005 (MSE) or 0.015 (likelihood) · RMS(ẋ) / RMS-spread(x), raised per
+        component (see "Stability margins" above).
     max_iter : int, default 800
         L-BFGS-B iterations of the chosen K in total (ConvergenceWarning when reached).
     tol : float, default 1e-4
@@ -251,13 +267,15 @@ class SEDS(LinearMixtureDS):
         far = self._far_field(E)
         # ε on the scaled A_s = (sx/sv)A; the small extra keeps the certificate's ≤ −ε
         # comparison safe from rounding.
-        eps = AUTO_MARGIN * sv / sx if self.epsilon == "auto" else float(self.epsilon)
+        eps = AUTO_MARGIN[objective] * sv / sx if self.epsilon == "auto" else float(self.epsilon)
         self.epsilon_ = eps
         eps_s = eps * sx / sv * (1.0 + 1e-6)
         with threadpool_limits(limits=1):
             result, scores, n_iter = self._select_and_solve(
                 E, V, candidates, objective, eps_s, reg, max_iter, tol,
                 far if objective == "mse" else None)
+        result, far, _ = drop_unused_components(result, E, far,
+                                                min_responsibility=MIN_RESPONSIBILITY)
         best = result.params.n_components
         if not result.converged:
             warnings.warn(
@@ -289,9 +307,9 @@ class SEDS(LinearMixtureDS):
                           random_state=self.random_state)
             margins = self._margins(gmm, eps_s)
             init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins, reg,
-                                          SIZE_MARGIN)
+                                          self._size_scale())
             result = solve_seds(E, V, init, objective=objective, margin=margins, reg=reg,
-                                max_iter=max_iter, tol=tol, far=far, size_scale=SIZE_MARGIN)
+                                max_iter=max_iter, tol=tol, far=far, size_scale=self._size_scale())
             return result, {}, result.n_iter
         step = _thinning_step(n, d, candidates[-1], self.select_points)
         Es, Vs = E[::step], V[::step]
@@ -305,9 +323,9 @@ class SEDS(LinearMixtureDS):
                           random_state=self.random_state)
             margins[k] = self._margins(gmm, eps_s)
             init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins[k],
-                                          reg, SIZE_MARGIN)
+                                          reg, self._size_scale())
             fits[k] = solve_seds(Es, Vs, init, objective=objective, margin=margins[k], reg=reg,
-                                 max_iter=budget, tol=tol, far=far, size_scale=SIZE_MARGIN)
+                                 max_iter=budget, tol=tol, far=far, size_scale=self._size_scale())
             scores[k] = seds_bic(fits[k].value, n, k, d, objective)
             rises = rises + 1 if len(scores) > 1 and scores[k] > scores[k - 1] else 0
             if rises >= SELECT_PATIENCE:
@@ -318,7 +336,7 @@ class SEDS(LinearMixtureDS):
         if step > 1 or not result.converged:
             result = solve_seds(E, V, result.params, objective=objective, margin=margins[best],
                                 reg=reg, max_iter=max(max_iter - n_iter, 1), tol=tol,
-                                far=far, size_scale=SIZE_MARGIN)
+                                far=far, size_scale=self._size_scale())
             n_iter += result.n_iter
         return result, scores, n_iter
 
@@ -326,6 +344,9 @@ class SEDS(LinearMixtureDS):
         if self.epsilon != "auto":
             return eps_s
         return component_margins(gmm.means, gmm.covariances, eps_s)
+
+    def _size_scale(self) -> float:
+        return SIZE_MARGIN if self.epsilon == "auto" else 0.0
 
     def _far_field(self, E: np.ndarray) -> FarField | None:
         """The fixed far-field component on the scaled data, or None when switched off."""

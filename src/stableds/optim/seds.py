@@ -29,7 +29,7 @@ likelihood and the GMR output share one vectorized evaluation over (N, K, d) arr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -613,6 +613,50 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     return SedsResult(params=params, value=float(J), initial_value=float(J0), n_iter=n_iter,
                       converged=status == 0, status=status, message=message,
                       margins=layout.margins_for(params.cov_x))
+
+
+def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | None, *,
+                           min_responsibility: float
+                           ) -> tuple[SedsResult, FarField | None, int]:
+    """Remove learned components that (almost) no training point belongs to.
+
+    Such a component does not change the fit (the data never see it) but may still own a
+    region off the data, where its field can be arbitrarily slow. Every remaining prior, the
+    far field's included, is divided by 1 − π_dropped: the ratios between the remaining
+    components, and so their share of each point, are unchanged; a point's field changes
+    only by the dropped components' share of it (summed over the data: below
+    ``min_responsibility`` each).
+
+    Parameters
+    ----------
+    result : SedsResult
+    X : ndarray (N, d)          scaled positions in the attractor frame
+    far : FarField, optional
+    min_responsibility : float  components with Σ_n γ_nk below this are dropped
+
+    Returns
+    -------
+    result : SedsResult         with the kept components (at least one)
+    far : FarField or None      with its weight rescaled
+    n_dropped : int
+    """
+    p = result.params
+    Xt = np.ascontiguousarray(X.T)
+    logN, _, _ = _gauss_terms(Xt[None] - p.means[:, :, None], np.linalg.cholesky(p.cov_x))
+    logw = np.log(p.weights)[:, None] + logN
+    if far is not None:
+        logw = np.vstack([logw, (np.log(far.weight) + far.log_density(Xt))[None]])
+    gamma, _ = _softmax_k(logw)
+    keep = gamma[:p.n_components].sum(axis=1) >= min_responsibility
+    if keep.all() or not keep.any():
+        return result, far, 0
+    scale = 1.0 / (1.0 - float(p.weights[~keep].sum()))
+    params = SedsParams(weights=p.weights[keep] * scale, means=p.means[keep],
+                        cov_x=p.cov_x[keep], A=p.A[keep], cond_cov=p.cond_cov[keep])
+    if far is not None:
+        far = replace(far, weight=far.weight * scale)
+    return (replace(result, params=params, margins=result.margins[keep]), far,
+            int(np.sum(~keep)))
 
 
 def with_far_field(params: SedsParams, far: FarField | None) -> SedsParams:
