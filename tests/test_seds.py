@@ -474,7 +474,10 @@ def test_likelihood_far_field_is_appended_after_the_fit(demos2d):
                  random_state=0).fit(demos2d)
     # Same learned components (the optimizer never saw the fixed one) ...
     assert np.allclose(with_far.A_[:3], plain.A_, rtol=1e-12, atol=1e-12)
-    assert np.allclose(with_far.priors_[:3] / (1 - with_far.priors_[3]), plain.priors_)
+    assert np.allclose(with_far.priors_[:3] / (1 - with_far.priors_[3]), plain.priors_,
+                       rtol=1e-12, atol=0.0)
+    assert with_far.priors_.sum() == pytest.approx(1.0, abs=1e-12)          # (e)
+    assert model_from_json(model_to_json(with_far)).priors_.sum() == pytest.approx(1.0)
     # ... and the same field on the data, while far away it points at the target.
     assert np.allclose(with_far.predict(demos2d.X), plain.predict(demos2d.X), rtol=0,
                        atol=1e-3 * np.abs(demos2d.X_dot).max())

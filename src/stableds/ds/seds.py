@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -91,9 +92,9 @@ class SEDS(LinearMixtureDS):
         components cannot cost stability, and one fit on all points is cheaper than a sweep.
         On the 26 LASA shapes BIC stops at K = 3-4 on BendedLine, DoubleBendedLine and
         Leaf_1 (the gain per component is just below its penalty). Mean velocity RMSE / ė:
-        3.61 / 0.072 by BIC (one 3 % margin), 3.44 / 0.070 at K = 12 (2 % per-component
-        margins), 3.29 / 0.0665 at K = 16 (the defaults), all with 100 % grid convergence on
-        every shape (``benchmarks/README.md``); K = 20 gains little more for 30 % more time.
+        3.52 / 0.068 by BIC, 3.27 / 0.064 at K = 16 (the defaults), both with 100 % grid
+        convergence on every shape (``benchmarks/README.md``); K = 20 gained little more for
+        30 % more time (earlier margins).
         With ``n_components="bic"``, K = k_min, k_min + 1, ... each get EM + the feasible
         transform + ``select_iter`` L-BFGS-B iterations of SEDS on a thinned copy of the data
         (every m-th point, about ``select_points`` in all) and are scored by
@@ -111,32 +112,32 @@ class SEDS(LinearMixtureDS):
         partly offsets the serial correlation of trajectory samples that T ignores.
 
     Stability margins
-        Each component gets its own floor, A_k + A_kᵀ ⪯ −ε_k I with ε_k ≥ ε, so the
-        certificate gives d‖x − x*‖²/dt ≤ −ε‖x − x*‖² everywhere (ε/2 is the slowest possible
-        contraction rate) and −ε_k‖x − x*‖² where component k alone acts. Components whose
-        data move tangentially or away from x* end up with their symmetric part at the floor,
-        so the floor trades accuracy (ė grows with it: its limit is the outward-moving fraction
-        of the data) against how fast such regions are left. ``"auto"`` sets the set-wide ε to
-        0.5 % of the demonstrations' rate RMS(ẋ)/RMS-spread(x) (1.5 % for the likelihood,
-        whose fit does not see the field: at 0.5 % 2 of 16 starts 10× away from LASA
-        DoubleBendedLine were still short of the target after 200 s) and raises it per component in
-        proportion to the component's own rate and to its size,
-        ε_k = ε · max(1, ρ_k / ρ) · (1 + tr Σ_k / (d s²)), with ρ_k its RMS speed over the RMS
-        distance of its points to x* (:func:`~stableds.optim.seds.component_margins`, from the
-        EM initialization) and s the data's RMS spread. The rate factor matters near the
-        target: there the demonstrated motion is fast for its distance, but starts that arrive
-        from a side without data met a component contracting at the set-wide floor and crawled
-        in (LASA Worm trained on 4 demonstrations: 31 % of grid starts still 1-6 mm away after
-        200 s with one 2 % floor). The size factor is part of the parametrization (it follows
-        Σ_k during the optimization, see :class:`~stableds.optim.seds.SedsLayout`): a
-        component that grows as wide as the data must contract twice as fast, so it cannot
-        lay a slow field over the space around the data (LASA Snake: one such component,
-        σ 51 mm along its axis, left grid starts creeping at 0.1 mm/s). Learned components
-        that no training point belongs to (summed responsibility below 1e-3) are dropped after
-        the optimization (:func:`~stableds.optim.seds.drop_unused_components`): they do not
-        change the fit but can own a region off the data (LASA DoubleBendedLine, seed 1:
-        67 % of grid starts stuck by one). With both, the 0.5 % floor keeps 100 % grid
-        convergence on the 26 LASA shapes for three seeds and lowers ė from 0.0665 (1.5 %,
+        Each component gets its own floor, A_k + A_kᵀ ⪯ −ε_k I with ε_k ≥ ε, so the certificate
+        gives d‖x − x*‖²/dt ≤ −ε‖x − x*‖² everywhere (ε/2 is the slowest possible contraction
+        rate) and −ε_k‖x − x*‖² where component k alone acts. Components whose data move
+        tangentially or away from x* end up with their symmetric part at the floor, so the floor
+        trades accuracy (ė grows with it: its limit is the outward-moving fraction of the data)
+        against how fast such regions are left. ``"auto"`` sets the set-wide ε to 0.5 % of the
+        demonstrations' rate RMS(ẋ)/RMS-spread(x) (1.5 % for the likelihood, whose fit does not
+        see the field: at 0.5 % 2 of 16 starts 10× away from LASA DoubleBendedLine were still
+        short of the target after 200 s) and raises it per component in proportion to the
+        component's own rate and to its size, ε_k = ε · max(1, ρ_k / ρ) · (1 + tr Σ_k / (d s²)),
+        with ρ_k its RMS speed over the RMS distance of its points to x*
+        (:func:`~stableds.optim.seds.component_margins`, from the EM initialization) and s the
+        data's RMS spread. The rate factor matters near the target: there the demonstrated
+        motion is fast for its distance, but starts that arrive from a side without data met a
+        component contracting at the set-wide floor and crawled in (LASA Worm trained on 4
+        demonstrations: 31 % of grid starts still 1-6 mm away after 200 s with one 2 % floor).
+        The size factor is part of the parametrization (it follows Σ_k during the optimization,
+        see :class:`~stableds.optim.seds.SedsLayout`): a component that grows as wide as the
+        data must contract twice as fast, so it cannot lay a slow field over the space around
+        the data (LASA Snake, seed 1, without it: one such component, σ 51 mm along its axis,
+        left grid starts creeping at 0.1 mm/s). Learned components that no training point
+        belongs to (summed responsibility below 1e-3) are dropped after the optimization
+        (:func:`~stableds.optim.seds.drop_unused_components`): they do not change the fit but
+        can own a region off the data (LASA DoubleBendedLine, seed 1, under another margin rule
+        that was tried: one held 67 % of the grid starts). With both, the 0.5 % floor keeps 100%
+        grid convergence on the 26 LASA shapes for three seeds and lowers ė from 0.0665 (1.5%,
         without them) to 0.064-0.065. A float ``epsilon`` gives every component that floor
         (ε_k = ε, no rate or size factor).
 
@@ -157,7 +158,7 @@ class SEDS(LinearMixtureDS):
         points (LASA Snake: NLL 13.5 instead of 11.2, ė 0.34 instead of 0.12), so it is
         appended after the optimization (its responsibility on LASA Snake's training points
         is 1e-8 at most, and the predictions there are unchanged to four digits).
-        ``n_components_`` counts the learned components only.
+        ``n_components_`` counts the learned components only (after dropping the unused ones).
 
     Parameters
     ----------
@@ -274,6 +275,10 @@ class SEDS(LinearMixtureDS):
             result, scores, n_iter = self._select_and_solve(
                 E, V, candidates, objective, eps_s, reg, max_iter, tol,
                 far if objective == "mse" else None)
+        if objective == "likelihood" and far is not None:
+            # Appended after the solve: the learned priors make room for it (Σ π = 1).
+            p = result.params
+            result = replace(result, params=replace(p, weights=p.weights * (1.0 - far.weight)))
         result, far, _ = drop_unused_components(result, E, far,
                                                 min_responsibility=MIN_RESPONSIBILITY)
         best = result.params.n_components
