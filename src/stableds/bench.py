@@ -33,6 +33,7 @@ import numpy as np
 from ._version import __version__
 from .data import builtin_names, lasa_names, lasa_single_pattern_names, load_data
 from .demos import Demonstrations, subsample
+from .ds.base import DynamicalSystem
 from .methods import make_model, method_names
 from .metrics import evaluate
 
@@ -158,11 +159,13 @@ def _run_pair(method: str, dataset: str, protocol: str) -> BenchRecord:
                                                   repeat=3)) / n * 1e6
         metrics["fit_time"] = fit_time
         cert = model.stability_certificate()
+        state = model.to_dict()
+        DynamicalSystem.from_dict(state)  # the file form must load back (checked per pair)
         clean = {k: (None if v is None else float(v)) for k, v in metrics.items()
                  if isinstance(v, (int, float, np.floating)) or v is None}
         return BenchRecord(method=method, dataset=dataset, protocol=protocol, ok=True,
                            metrics=clean, n_components=int(model.n_components_),
-                           certificate_holds=bool(cert.holds), model=model.to_dict())
+                           certificate_holds=bool(cert.holds), model=state)
     except Exception as exc:  # a failing pair is data, the run goes on
         last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
         where = f" ({os.path.basename(last.filename)}:{last.lineno})" if last else ""
@@ -349,7 +352,6 @@ def write_outputs(records: Sequence[BenchRecord], out: Any, *, command: str, pro
     import json
     from pathlib import Path
 
-    from .ds.base import DynamicalSystem
     from .io import save_figure, write_text
     from .plotting import plot_field_grid, plot_metric_boxes
 
