@@ -32,7 +32,7 @@ import yaml
 
 from .ds.lpvds import LPVDS, attractor_offsets
 from .exceptions import ModelFileError
-from .io import check_writable
+from .io import check_writable, write_text
 from .optim.lpv import LPV_CONSTRAINTS
 
 __all__ = ["export_lpvds_yaml", "load_lpvds_yaml", "REQUIRED_KEYS"]
@@ -91,9 +91,8 @@ def export_lpvds_yaml(model: LPVDS, path: str | Path, *, name: str | None = None
     doc["P"] = _floats(model.P_)
     doc["margin"] = float(model.margin_)
     doc["constraint"] = str(model.constraint)
-    path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None),
-                    encoding="utf-8")
-    return path
+    return write_text(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None),
+                      overwrite=overwrite)
 
 
 def _array(doc: dict, key: str, size: int, path: Path, what: str) -> np.ndarray:
