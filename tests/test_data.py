@@ -597,3 +597,17 @@ def test_mat_errors(tmp_path, variables, message):
     sio.savemat(tmp_path / "bad.mat", variables)
     with pytest.raises(DataError, match=r"bad\.mat: " + message):
         load_demos(tmp_path / "bad.mat")
+
+
+def test_csv_comment_lines_that_look_like_data_are_reported(tmp_path):
+    rows = "\n".join(f"{d},{i},{10 - i}" for d in ("a", "#b") for i in range(6))
+    path = tmp_path / "hash.csv"
+    path.write_text("demo,x,y\n" + rows + "\n# a real comment\n")
+    with pytest.warns(UserWarning, match=r"6 line\(s\) starting with '#' after the header were "
+                                         r"skipped as comments \(first: line 8\)"):
+        demos = load_demos(path)
+    assert demos.n_demos == 1
+    commented = tmp_path / "commented_header.csv"
+    commented.write_text("#demo,x,y\n" + "\n".join(f"0,{i},{10 - i}" for i in range(6)) + "\n")
+    with pytest.raises(DataError, match=r"line 2 \(0,0,10\) is numbers, not a header"):
+        load_demos(commented)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import csv
 import os
 import re
+import warnings
 import zipfile
 import zlib
 from dataclasses import dataclass, replace
@@ -190,12 +191,40 @@ def _read_csv(file: Path) -> _RawDemos:
     if not rows:
         raise DataError(f"{file}: the file has no header and no data (only blank or # lines).")
     header = [h.strip() for h in rows[0][1]]
+    if all(_is_number(h) for h in header):
+        raise DataError(
+            f"{file}: line {rows[0][0]} ({','.join(header)}) is numbers, not a header; the "
+            "first line that is not blank or a # comment must name the columns (demo, t, x, ...)."
+        )
+    _warn_commented_rows(file, rows[0][0], len(header))
     columns = _csv_columns(file, header)
     if len(rows) == 1:
         raise DataError(f"{file}: the file has a header but no data rows; add the samples.")
     values = _csv_values(file, header, rows[1:])
     ids = [row[header.index(columns["demo"])].strip() for _, row in rows[1:]]
     return _csv_group(file, header, columns, values, ids)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return "_" not in text
+
+
+def _warn_commented_rows(file: Path, header_line: int, n_fields: int) -> None:
+    """Warn when # lines after the header have the header's field count: data, or comments?"""
+    with open(file, newline="", encoding="utf-8-sig") as fh:
+        reader = csv.reader(fh)
+        skipped = [reader.line_num for row in reader
+                   if reader.line_num > header_line and row and row[0].lstrip().startswith("#")
+                   and len(row) == n_fields]
+    if skipped:
+        warnings.warn(
+            f"{file}: {len(skipped)} line(s) starting with '#' after the header were skipped as "
+            f"comments (first: line {skipped[0]}); if they are samples of a demo whose id starts "
+            "with '#', rename that id.", UserWarning, stacklevel=4)
 
 
 def _csv_rows(fh: Any) -> Any:
