@@ -211,7 +211,7 @@ def check_attractor_inferable(demos: Demonstrations) -> None:
 
 
 def check_convergent_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
-                   demos: Demonstrations | None = None) -> int:
+                          demos: Demonstrations | None = None) -> int:
     """Reject data from which no DS converging to the attractor can be learned.
 
     Used by every stable method (SEDS, LPV-DS); returns the number of distinct positions.
@@ -219,9 +219,9 @@ def check_convergent_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarra
     Raises
     ------
     DataError
-        All positions at the attractor, all velocities zero, fewer than d + 2 distinct
-        positions, a demonstration that ends farther from the attractor than it starts, or
-        (without demonstration boundaries) every sample moving away from the attractor.
+        All positions at the attractor, fewer than d + 2 distinct positions, a demonstration
+        that ends farther from the attractor than it starts, or (without demonstration
+        boundaries) every sample moving away from the attractor.
 
     Warns
     -----
@@ -236,11 +236,6 @@ def check_convergent_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarra
     if not np.any(dist > 0):
         raise DataError("X: every position equals the attractor; the demonstrations must start "
                         "away from the target.")
-    if not np.any(speed > 1e-12 * dist.max()):
-        raise DataError(
-            f"X_dot: all velocities are zero (max speed {speed.max():.3g}); a DS needs "
-            "moving demonstrations. Check how the velocities were computed (time stamps, dt)."
-        )
     n_unique = len(np.unique(X, axis=0))
     if n_unique < d + 2:
         raise DataError(f"X has only {n_unique} distinct position(s); at least {d + 2} are needed "
@@ -310,7 +305,7 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         target = as_float_array(target, "attractor", ndim=1)
         if target.shape != (demos.n_dims,):
             raise DataError(f"attractor must have shape ({demos.n_dims},); got {target.shape}.")
-        _check_moving(demos.X_dot)
+        _check_moving(demos.X, demos.X_dot)
         return demos.X, demos.X_dot, target, demos
     if X_dot is None:
         raise TypeError(
@@ -328,14 +323,18 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         raise DataError(f"attractor must have shape ({X.shape[1]},); got {target.shape}.")
     if len(X) < 3:
         raise DataError(f"X has {len(X)} point(s); at least 3 are needed to fit a model.")
-    _check_moving(Xd)
+    _check_moving(X, Xd)
     return X, Xd, target, None
 
 
-def _check_moving(X_dot: np.ndarray) -> None:
-    if not np.any(X_dot != 0):
-        raise DataError("X_dot: all velocities are zero; the demonstrations do not move. Check "
-                        "the time stamps or dt the velocities were computed from.")
+def _check_moving(X: np.ndarray, X_dot: np.ndarray) -> None:
+    """Every method needs moving demonstrations (speeds not all ~0 for the data's size)."""
+    size = float(np.max(np.abs(X - X.mean(axis=0))))
+    speed = float(np.max(np.linalg.norm(X_dot, axis=1)))
+    if not speed > 1e-12 * size:
+        raise DataError(f"X_dot: all velocities are zero (max speed {speed:.3g}); the "
+                        "demonstrations do not move. Check the time stamps or dt the "
+                        "velocities were computed from.")
 
 
 class LinearMixtureDS(DynamicalSystem):
