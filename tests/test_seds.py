@@ -328,6 +328,7 @@ def _arriving_demos() -> Demonstrations:
                                       velocity_method="central")
 
 
+@pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
 def test_auto_margins_raise_the_floor_where_motion_is_fast():
     demos = _arriving_demos()
     auto = SEDS(n_components=4, far_field=False, random_state=0).fit(demos)
