@@ -454,3 +454,46 @@ def test_loop_orientation_angle_matches_quaternion_module():
     Q[:5] = P[:5] * -1.0  # same rotation, opposite sign
     for p, q in zip(P, Q, strict=True):
         assert _angle(p, q) == pytest.approx(float(quat.angle(p, q)), abs=1e-12)
+
+
+def test_clamping_loop_holds_a_joint_at_its_limit_and_moves_the_others():
+    from stableds.sim.controller import LIMIT_MARGIN, clamp_joint_velocity
+
+    gains = Gains(damping=1e-6)
+    limits = np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    # Redundant: one task row, three joints. Joint 0 sits at its upper limit.
+    J = np.array([[1.0, 1.0, 1.0]])
+    q = np.array([1.0 - LIMIT_MARGIN, 0.0, 0.0])
+    free = np.array([1.0, 1.0, 1.0]) / 3.0          # the unclamped minimum-norm solution
+    out = clamp_joint_velocity(J, np.array([1.0]), gains, q, free, limits, dt=0.01)
+    np.testing.assert_allclose(out, [0.0, 0.5, 0.5], atol=1e-9)
+    np.testing.assert_allclose(J @ out, [1.0], atol=1e-9)   # the task is still met
+    # Moving back inside, or a step that stays inside, is left alone.
+    back = np.array([-0.3, 0.1, 0.1])
+    assert clamp_joint_velocity(J, J @ back, gains, q, back, limits, dt=0.01) is back
+    # Every joint blocked: the arm holds still instead of crossing a limit.
+    q_all = np.array([1.0, 1.0, 1.0]) - LIMIT_MARGIN
+    out = clamp_joint_velocity(J, np.array([1.0]), gains, q_all, free, limits, dt=0.01)
+    np.testing.assert_array_equal(out, np.zeros(3))
+
+
+def test_enforced_joint_limit_holds_the_desired_motion_and_still_reaches(thesis_model):
+    model, demos = thesis_model
+
+    class NarrowElbow(ThesisArm):
+        """Joint 3's lower limit inside the range the free run passes through (to -2.74)."""
+
+        @property
+        def joint_limits(self):
+            lim = np.array(super().joint_limits)
+            lim[0, 2] = -2.65
+            return lim
+
+    arm = NarrowElbow()
+    free = simulate_arm(model, arm, demos.starts[0], t_max=20.0, joint_limits="ignore")
+    held = simulate_arm(model, arm, demos.starts[0], t_max=20.0)
+    assert free.reached and free.max_limit_violation > 0.05
+    assert held.reached and held.max_limit_violation < 1e-3
+    assert held.settings["joint_limits"] == "enforce"
+    with pytest.raises(ValueError, match="joint_limits"):
+        simulate_arm(model, arm, demos.starts[0], joint_limits="soft")

@@ -470,6 +470,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --robot: external force on the end effector (N)")
     p.add_argument("--push-at", default=None, metavar="T+D",
                    help="with --robot: push window, start+duration in seconds")
+    p.add_argument("--joint-limits", default="enforce", choices=["enforce", "ignore"],
+                   dest="joint_limits",
+                   help="with --robot: keep the desired joints inside their limits (default) "
+                        "or only report them")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
 
     add("datasets", cmd_datasets, "list built-in datasets, LASA shapes and methods")

@@ -29,6 +29,8 @@ Settings taken from the command line
   ``adaptive`` is refused.
 * ``--push-force FX,FY,FZ[,MX,MY,MZ]`` (N, N·m; the moment only for pose runs) and
   ``--push-at T+D``: an external push on the end effector from T for D seconds, both or none.
+* ``--joint-limits enforce|ignore``: hold the desired motion inside the joint limits (the
+  default; the other joints take over the task) or only report them.
 * ``--force``: write into an existing, non-empty folder (its files are overwritten).
 
 Files written into DIR
@@ -202,6 +204,7 @@ def prepare_robot_job(args: Any, model: Any, starts: Any) -> RobotJob:
     max_steps = check_positive_int(getattr(args, "max_steps", 20000), "--max-steps")
     n_task = 6 if target.shape[0] == 7 else 3
     settings = {"dt": dt, "t_max": max_steps * dt, "integrator": _integrator(args),
+                "joint_limits": getattr(args, "joint_limits", "enforce"),
                 "push": parse_push(getattr(args, "push_force", None),
                                    getattr(args, "push_at", None), n_task=n_task)}
     return RobotJob(arm=arm, starts=np.array(completed), start_notes=tuple(notes),
@@ -378,7 +381,9 @@ def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
                                                    " not applied (the run ended before it)"))
     violation = run.max_limit_violation
     if violation > 1e-9:
-        parts.append(f"joint limits exceeded by up to {violation:.3f} rad (not enforced)")
+        how = "tracking overshoot" if run.settings.get("joint_limits") == "enforce" \
+            else "not enforced"
+        parts.append(f"joint limits exceeded by up to {violation:.3f} rad ({how})")
     return "; ".join(parts)
 
 

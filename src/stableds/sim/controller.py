@@ -19,7 +19,10 @@ import numpy as np
 from .._validation import as_float_array, check_positive_float
 
 __all__ = ["Gains", "computed_torque", "damped_pseudoinverse", "nullspace_projector",
-           "desired_joint_velocity"]
+           "desired_joint_velocity", "clamp_joint_velocity"]
+
+#: Joints are held this far (rad) inside their limits by :func:`clamp_joint_velocity`.
+LIMIT_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -151,4 +154,45 @@ def desired_joint_velocity(J: np.ndarray, task_velocity: np.ndarray, gains: Gain
         rank = int(np.sum(s > tol))
         V2 = Vt[rank:].T
         qdot = qdot + V2 @ (V2.T @ (gains.posture * (posture - q)))
+    return qdot
+
+
+def clamp_joint_velocity(J: np.ndarray, task_velocity: np.ndarray, gains: Gains, q: np.ndarray,
+                         qdot: np.ndarray, limits: np.ndarray, dt: float, *,
+                         margin: float = LIMIT_MARGIN) -> np.ndarray:
+    """Keep the next step q + dt·q̇ inside the joint limits (the clamping loop of IK solvers).
+
+    A joint whose step would leave [low + margin, high − margin] while moving outwards is held
+    (q̇_i = 0) and the task velocity is solved again by damped least squares with the other
+    joints' columns of J, until no free joint leaves its range (at most n passes). A joint
+    outside its range may always move back in.
+
+    Parameters
+    ----------
+    J : ndarray (m, n)
+    task_velocity : ndarray (m,)
+    gains : Gains                damping and singular threshold of the re-solves
+    q, qdot : ndarray (n,)       joint angles and the unclamped joint velocity
+    limits : ndarray (2, n)      lower and upper limits (rad)
+    dt : float                   step over which the limits must hold
+
+    Returns
+    -------
+    ndarray (n,)
+        ``qdot`` itself when no joint is clamped.
+    """
+    low, high = limits[0] + margin, limits[1] - margin
+    n = len(q)
+    free = np.ones(n, dtype=bool)
+    for _ in range(n):
+        nxt = q + dt * qdot
+        leaving = free & (((nxt > high) & (qdot > 0)) | ((nxt < low) & (qdot < 0)))
+        if not leaving.any():
+            return qdot
+        free &= ~leaving
+        qdot = np.zeros(n)
+        if free.any():
+            U, s, Vt = _svd(J[:, free])
+            qdot[free] = _dls_from_svd(U, s, Vt, gains.damping, gains.singular_threshold) \
+                @ task_velocity
     return qdot

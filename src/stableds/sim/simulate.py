@@ -36,13 +36,14 @@ from ..exceptions import DataError
 from ..math import quaternion as quat
 from . import _backend
 from .arms import Arm
-from .controller import Gains, computed_torque, desired_joint_velocity
+from .controller import Gains, clamp_joint_velocity, computed_torque, desired_joint_velocity
 
 __all__ = ["RunStatus", "EndEffectorForce", "ArmRun", "JointTrackingRun", "simulate_arm",
            "simulate_many", "track_joint_trajectory", "REFERENCES", "INTEGRATORS"]
 
 REFERENCES = ("desired", "measured")
 INTEGRATORS = ("semi-implicit", "rk4")
+JOINT_LIMITS = ("enforce", "ignore")
 #: Joint speeds above this (rad/s) are taken as a numerically diverged simulation.
 DIVERGED_SPEED = 1e4
 
@@ -125,8 +126,8 @@ class ArmRun:
     orientation_error : ndarray (T,) or None
         Geodesic angle (rad) between measured and target orientation, for pose runs.
     joint_limits : ndarray (2, n)
-        The arm's joint limits (rad); the simulation does not enforce them, see
-        :attr:`max_limit_violation`.
+        The arm's joint limits (rad); the desired motion keeps inside them unless the run
+        was made with ``joint_limits="ignore"``, see :attr:`max_limit_violation`.
     tol, orientation_tol : float
         Stop tolerances used (workspace units, rad).
     push : EndEffectorForce or None
@@ -330,7 +331,7 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
                  tol: float | None = None, orientation_tol: float = 0.02,
                  gains: Gains | None = None, push: EndEffectorForce | None = None,
                  reference: str = "desired", integrator: str = "semi-implicit",
-                 payload: float = 0.0) -> ArmRun:
+                 payload: float = 0.0, joint_limits: str = "enforce") -> ArmRun:
     """Drive ``arm`` from ``start`` with the DS ``model`` until it reaches the model's target.
 
     Parameters
@@ -362,6 +363,11 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
         Fixed-step integrator of the forward dynamics.
     payload : float
         Unmodelled point mass (kg) at the tool, in the plant only.
+    joint_limits : {"enforce", "ignore"}
+        ``"enforce"``: the desired joint motion stops 0.01 rad inside each limit and the other
+        joints take over the task (:func:`~stableds.sim.controller.clamp_joint_velocity`); the
+        measured joints may still overshoot by the tracking error, reported by
+        :attr:`ArmRun.max_limit_violation`. ``"ignore"``: limits are only reported.
 
     Returns
     -------
@@ -377,7 +383,8 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
     ImportError
         roboticstoolbox-python is missing (``pip install "stableds[robot]"``).
     """
-    cfg = _settings(arm, dt, t_max, tol, orientation_tol, gains, reference, integrator, payload)
+    cfg = _settings(arm, dt, t_max, tol, orientation_tol, gains, reference, integrator, payload,
+                    joint_limits)
     start_arr = as_float_array(start, "start", ndim=1)
     pose = start_arr.shape == (7,)
     if pose and not arm.supports_orientation:
@@ -415,10 +422,12 @@ class _Settings:
     reference: str
     integrator: str
     payload: float
+    joint_limits: str
 
 
 def _settings(arm: Arm, dt: Any, t_max: Any, tol: Any, orientation_tol: Any,
-              gains: Gains | None, reference: str, integrator: str, payload: Any) -> _Settings:
+              gains: Gains | None, reference: str, integrator: str, payload: Any,
+              joint_limits: str = "enforce") -> _Settings:
     dt = check_positive_float(dt, "dt")
     t_max = check_positive_float(t_max, "t_max")
     if t_max < dt:
@@ -433,7 +442,8 @@ def _settings(arm: Arm, dt: Any, t_max: Any, tol: Any, orientation_tol: Any,
         orientation_tol=check_positive_float(orientation_tol, "orientation_tol"),
         gains=gains, reference=check_option(reference, "reference", REFERENCES),
         integrator=check_option(integrator, "integrator", INTEGRATORS),
-        payload=check_positive_float(payload, "payload", allow_zero=True))
+        payload=check_positive_float(payload, "payload", allow_zero=True),
+        joint_limits=check_option(joint_limits, "joint_limits", JOINT_LIMITS))
 
 
 class _ClosedLoop:
@@ -450,6 +460,7 @@ class _ClosedLoop:
         self.kp, self.kd = cfg.gains.for_joints(arm.n_joints)
         self.posture = arm.posture
         self.plant = _Plant(arm, cfg.payload, cfg.integrator, cfg.dt)
+        self.limits = arm.joint_limits if cfg.joint_limits == "enforce" else None
 
     def desired(self, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """q̇_d from the DS at FK(q_d), and the desired end-effector state."""
@@ -464,6 +475,9 @@ class _ClosedLoop:
         task[:3] *= self.unit
         J = self.arm.jacobian(q_d)[self.rows]
         qd_d = desired_joint_velocity(J, task, self.cfg.gains, q_d, self.posture)
+        if self.limits is not None:
+            qd_d = clamp_joint_velocity(J, task, self.cfg.gains, q_d, qd_d, self.limits,
+                                        self.cfg.dt)
         return qd_d, pos, qt
 
     def run(self, q0: np.ndarray) -> ArmRun:
@@ -521,7 +535,8 @@ class _ClosedLoop:
             else self.target_quat.copy(),
             orientation_tol=cfg.orientation_tol if self.pose else None, push=self.push,
             settings={"reference": cfg.reference, "integrator": cfg.integrator,
-                      "payload": cfg.payload, "gains": cfg.gains},
+                      "payload": cfg.payload, "gains": cfg.gains,
+                      "joint_limits": cfg.joint_limits},
             **data)
 
 
