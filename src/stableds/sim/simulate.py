@@ -5,7 +5,9 @@ One control period (``dt``, 1 kHz by default) does, as in the seed's Simulink mo
 1. **Dynamical system → desired motion.** The desired joint state q_d has the end-effector
    state x_d = FK(q_d) (position, or pose for a pose DS). The DS gives ẋ_d = f(x_d); damped
    least squares maps it to q̇_d = J⁺_λ(q_d) ẋ_d (+ a null-space posture term on a redundant
-   arm); q_d is integrated, q̈_d is the backward difference of q̇_d. With
+   arm); with ``joint_limits="enforce"`` a joint whose next step would leave its range is
+   held and the task re-solved with the others (clamping loop); q_d is integrated, q̈_d is
+   the backward difference of q̇_d. With
    ``reference="measured"`` the desired state restarts at each step from the measured one
    (x_d = FK(q_m)), so that after a disturbance the DS re-plans from where the arm is.
 2. **Controller** (seed eqs. 22–23): τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m).
