@@ -185,7 +185,8 @@ def _scalar(file: Path, value: Any, what: str) -> float:
 def _read_csv(file: Path) -> _RawDemos:
     try:
         with open(file, newline="", encoding="utf-8-sig") as fh:
-            rows = list(_csv_rows(fh))
+            comments: list[tuple[int, list[str]]] = []
+            rows = list(_csv_rows(fh, comments))
     except (UnicodeDecodeError, csv.Error) as exc:
         raise _unreadable(file, "UTF-8 CSV text", exc) from None
     if not rows:
@@ -196,7 +197,7 @@ def _read_csv(file: Path) -> _RawDemos:
             f"{file}: line {rows[0][0]} ({','.join(header)}) is numbers, not a header; the "
             "first line that is not blank or a # comment must name the columns (demo, t, x, ...)."
         )
-    _warn_commented_rows(file, rows[0][0], len(header))
+    _warn_commented_rows(file, comments, rows[0][0], len(header))
     columns = _csv_columns(file, header)
     if len(rows) == 1:
         raise DataError(f"{file}: the file has a header but no data rows; add the samples.")
@@ -205,21 +206,25 @@ def _read_csv(file: Path) -> _RawDemos:
     return _csv_group(file, header, columns, values, ids)
 
 
+def _number(text: str) -> float:
+    """float(text), refusing the digit separators Python accepts (it reads 3_0 as 30)."""
+    if "_" in text:
+        raise ValueError(text)
+    return float(text)
+
+
 def _is_number(text: str) -> bool:
     try:
-        float(text)
+        _number(text)
     except ValueError:
         return False
-    return "_" not in text
+    return True
 
 
-def _warn_commented_rows(file: Path, header_line: int, n_fields: int) -> None:
+def _warn_commented_rows(file: Path, comments: list[tuple[int, list[str]]], header_line: int,
+                         n_fields: int) -> None:
     """Warn when # lines after the header have the header's field count: data, or comments?"""
-    with open(file, newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        skipped = [reader.line_num for row in reader
-                   if reader.line_num > header_line and row and row[0].lstrip().startswith("#")
-                   and len(row) == n_fields]
+    skipped = [line for line, row in comments if line > header_line and len(row) == n_fields]
     if skipped:
         warnings.warn(
             f"{file}: {len(skipped)} line(s) starting with '#' after the header were skipped as "
@@ -227,10 +232,14 @@ def _warn_commented_rows(file: Path, header_line: int, n_fields: int) -> None:
             "with '#', rename that id.", UserWarning, stacklevel=4)
 
 
-def _csv_rows(fh: Any) -> Any:
+def _csv_rows(fh: Any, comments: list[tuple[int, list[str]]]) -> Any:
+    """(line number, cells) of every non-blank row; # rows go to ``comments`` instead."""
     reader = csv.reader(fh)
     for row in reader:
-        if not row or all(not cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if row[0].lstrip().startswith("#"):
+            comments.append((reader.line_num, row))
             continue
         yield reader.line_num, row
 
@@ -292,9 +301,7 @@ def _csv_values(file: Path, header: list[str], rows: list[tuple[int, list[str]]]
             if c == demo_idx:
                 continue
             try:
-                if "_" in cell:  # Python's float() would read 3_0 as 30
-                    raise ValueError(cell)
-                out[r, c] = float(cell)
+                out[r, c] = _number(cell)
             except ValueError:
                 raise DataError(
                     f"{file}: line {line}, column {header[c]!r}: {cell.strip()!r} is not a number."
