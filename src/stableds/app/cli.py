@@ -423,7 +423,7 @@ def cmd_export(args: argparse.Namespace) -> None:
     out = Path(args.output)
     _check_output(out, args.force)
     model = _load_model(args.model)
-    export_lpvds_yaml(model, out, overwrite=args.force)
+    export_lpvds_yaml(model, out, overwrite=args.force, far_field=args.far_field)
     print(f"wrote {out}")
 
 
@@ -555,9 +555,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add("datasets", cmd_datasets, "list built-in datasets, LASA shapes and methods")
 
-    p = add("export", cmd_export, "export a model to another runtime's format")
+    p = add("export", cmd_export, "export an LPV-DS or SEDS model to another runtime's format")
     p.add_argument("model", metavar="MODEL")
-    p.add_argument("--format", default="lpvds-yaml", choices=["lpvds-yaml"])
+    p.add_argument("--format", default="lpvds-yaml", choices=["lpvds-yaml"],
+                   help="lpvds-yaml: the lpvDS-lib (C++) YAML file")
+    p.add_argument("--far-field", action="store_true", dest="far_field",
+                   help="append a faint far-field component so that lpvDS-lib's equal-weight "
+                        "fallback (where its densities underflow) equals the written field "
+                        "(see stableds.formats)")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
 
