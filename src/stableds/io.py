@@ -6,6 +6,10 @@
   the output guards: nothing that exists is replaced unless ``overwrite=True``.
 * :func:`csv_text` is the one CSV writer; :func:`write_text`, :func:`save_figure` and
   :func:`save_rollout_csv` write through the guards.
+* :func:`read_rosbag` reads one topic of a ROS bag (rosbag1, rosbag2, MCAP; needs the
+  optional ``rosbags`` package) as arrays; :func:`rosbag_paths` finds the bags of a folder or
+  list. Bags are folders or indexed files that ``rosbags`` opens itself, so they bypass
+  :func:`read_bytes`.
 
 Model files are versioned JSON that loads without running code (no pickle).
 
@@ -49,7 +53,7 @@ import numpy as np
 
 from ._version import __version__
 from .ds.base import DynamicalSystem
-from .exceptions import ModelFileError
+from .exceptions import DataError, ModelFileError
 
 FORMAT = "stableds-model"
 SCHEMA_VERSION = 2
@@ -65,7 +69,8 @@ MAX_DPI = 2400
 
 __all__ = ["save", "load", "model_to_json", "model_from_json", "SCHEMA_VERSION",
            "read_bytes", "check_writable", "check_output_folder", "check_figure_path",
-           "write_text", "csv_text", "save_figure", "save_rollout_csv", "certificate_summary"]
+           "write_text", "csv_text", "save_figure", "save_rollout_csv", "certificate_summary",
+           "is_rosbag", "rosbag_paths", "read_rosbag", "ROSBAG_SUFFIXES", "ROSBAG_MESSAGE_TYPES"]
 
 
 def _as_path(path: Any, name: str = "path") -> Path:
@@ -473,3 +478,227 @@ def save_rollout_csv(result: Any, path: str | os.PathLike[str], *, overwrite: bo
         for j in range(len(t))
     )
     return write_text(path, csv_text(header, rows), overwrite=overwrite)
+
+
+# -- ROS bags ------------------------------------------------------------------------------------
+#: File endings of ROS bags: rosbag1, and rosbag2's MCAP and sqlite3 storage files (a rosbag2
+#: recording is usually a folder holding ``metadata.yaml`` and one of these).
+ROSBAG_SUFFIXES = (".bag", ".mcap", ".db3")
+#: Message types :func:`read_rosbag` reads, and the state each gives.
+ROSBAG_MESSAGE_TYPES = {
+    "geometry_msgs/PoseStamped": "pose",
+    "geometry_msgs/PoseWithCovarianceStamped": "pose",
+    "geometry_msgs/TransformStamped": "pose",
+    "tf2_msgs/TFMessage": "pose (one child frame)",
+    "nav_msgs/Odometry": "pose",
+    "sensor_msgs/JointState": "joint positions",
+}
+_ROS_HINT = "pip install 'stableds[ros]' (the rosbags package)"
+
+
+def is_rosbag(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` names a ROS bag: a ``.bag`` / ``.mcap`` / ``.db3`` file, or a rosbag2
+    folder (one holding ``metadata.yaml``). The path need not exist for the file endings."""
+    path = _as_path(path)
+    if path.suffix.lower() in ROSBAG_SUFFIXES:
+        return True
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def rosbag_paths(source: Any) -> list[Path]:
+    """The bags a source names: one bag, a list of bags, or a folder of bags.
+
+    Parameters
+    ----------
+    source : path or sequence of paths
+        A bag (:func:`is_rosbag`), a folder whose entries include bags (sorted by name), or a
+        list of bags (kept in order).
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    FileNotFoundError
+        A path that does not exist.
+    DataError
+        A path that is not a bag, or a folder without bags.
+    """
+    if isinstance(source, (list, tuple)):
+        if not source:
+            raise DataError("the list of bags is empty; pass at least one .bag, .mcap or "
+                            "rosbag2 folder.")
+        paths = [_as_path(p, "bag path") for p in source]
+    else:
+        paths = [_as_path(source)]
+    out: list[Path] = []
+    for path in paths:
+        if not path.exists():
+            where = "" if path.is_absolute() else f" (relative paths start at {Path.cwd()})"
+            raise FileNotFoundError(f"ROS bag {path} does not exist; check the path{where}.")
+        if is_rosbag(path):
+            out.append(path)
+        elif path.is_dir() and len(paths) == 1:
+            inner = sorted(p for p in path.iterdir() if is_rosbag(p) and not
+                           (p.suffix.lower() == ".db3" and (path / "metadata.yaml").exists()))
+            if not inner:
+                raise DataError(f"{path} is a folder without ROS bags (.bag, .mcap, .db3 files "
+                                "or rosbag2 folders holding metadata.yaml).")
+            out.extend(inner)
+        else:
+            raise DataError(f"{path} is not a ROS bag; expected a {', '.join(ROSBAG_SUFFIXES)} "
+                            "file or a rosbag2 folder holding metadata.yaml.")
+    return out
+
+
+def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *,
+                child_frame: str | None = None) -> dict[str, Any]:
+    """The messages of one topic of one ROS bag as arrays (rosbag1, rosbag2 sqlite3 or MCAP).
+
+    Read with the ``rosbags`` package (no ROS installation needed), imported on first use.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.bag`` file (rosbag1), a rosbag2 folder, or a bare ``.mcap`` / ``.db3`` file.
+    topic : str, optional
+        Default: the bag's only topic of a type in :data:`ROSBAG_MESSAGE_TYPES`.
+    child_frame : str, optional
+        ``tf2_msgs/TFMessage`` topics (``/tf``): the child frame whose transforms are read
+        (default: the only one). For ``TransformStamped`` and ``Odometry`` topics, messages of
+        other child frames are skipped.
+
+    Returns
+    -------
+    dict
+        ``msgtype`` (e.g. ``"geometry_msgs/PoseStamped"``), ``topic``, ``bag_time`` (n,) int64
+        ns (when the recorder received each message), ``header_time`` (n,) int64 ns (the
+        messages' header stamps), and ``position`` (n, 3) with ``orientation`` (n, 4) as
+        (w, x, y, z) for poses, or ``position`` (n, J) with ``joint_names`` (tuple of J) for
+        ``JointState`` (joints reordered by name to the first message's order).
+
+    Raises
+    ------
+    ImportError
+        ``rosbags`` is not installed (with the install command).
+    FileNotFoundError
+        Nothing at ``path``.
+    DataError
+        Not a readable bag, the topic is not in the bag (the message lists the bag's topics),
+        a message type that is not supported (the supported ones are listed), a topic without
+        messages, a TF topic with several child frames and no ``child_frame``, or joint
+        states whose names change.
+    """
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError:
+        raise ImportError(f"reading ROS bags needs the rosbags package: {_ROS_HINT}.") from None
+    bag = _as_path(path)
+    if not bag.exists():
+        raise FileNotFoundError(f"ROS bag {bag} does not exist; check the path.")
+    try:
+        with AnyReader([bag]) as reader:
+            conns = list(reader.connections)
+            found = _rosbag_topic(bag, conns, topic)
+            messages = [(t, reader.deserialize(raw, c.msgtype))
+                        for c, t, raw in reader.messages(connections=found)]
+    except DataError:
+        raise
+    except Exception as exc:  # rosbags raises its own errors, KeyError, struct.error, ...
+        raise DataError(f"{bag}: cannot be read as a ROS bag ({type(exc).__name__}: {exc}). The "
+                        "file may be corrupt or still being recorded; re-record or reindex "
+                        "it.") from None
+    name = found[0].topic
+    msgtype = _short_msgtype(found[0].msgtype)
+    if not messages:
+        raise DataError(f"{bag}: topic {name} ({msgtype}) has no messages; record the motion "
+                        "on it or pick another topic.")
+    out = _rosbag_arrays(bag, name, msgtype, messages, child_frame)
+    out.update(msgtype=msgtype, topic=name)
+    return out
+
+
+def _short_msgtype(msgtype: str) -> str:
+    return msgtype.replace("/msg/", "/")
+
+
+def _rosbag_topic(bag: Path, conns: list[Any], topic: str | None) -> list[Any]:
+    """The connections of ``topic`` (or of the bag's only supported topic)."""
+    topics = {c.topic: _short_msgtype(c.msgtype) for c in conns}
+    listing = ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "none"
+    supported = ", ".join(ROSBAG_MESSAGE_TYPES)
+    if topic is None:
+        usable = sorted(t for t, m in topics.items() if m in ROSBAG_MESSAGE_TYPES)
+        if len(usable) != 1:
+            raise DataError(f"{bag}: pass topic=; the bag has {len(usable) or 'no'} topic(s) of "
+                            f"a supported type. Its topics: {listing}. Supported types: "
+                            f"{supported}.")
+        topic = usable[0]
+    if topic not in topics:
+        raise DataError(f"{bag}: no topic {topic!r} in the bag; its topics are {listing}.")
+    if topics[topic] not in ROSBAG_MESSAGE_TYPES:
+        raise DataError(f"{bag}: topic {topic} has message type {topics[topic]}, which is not "
+                        f"supported; supported are {supported}.")
+    return [c for c in conns if c.topic == topic]
+
+
+def _stamp(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _rosbag_arrays(bag: Path, topic: str, msgtype: str, messages: list[tuple[int, Any]],
+                   child_frame: str | None) -> dict[str, Any]:
+    if msgtype == "sensor_msgs/JointState":
+        return _joint_arrays(bag, topic, messages)
+    if msgtype == "tf2_msgs/TFMessage":
+        items = [(t, tf) for t, msg in messages for tf in msg.transforms]
+        frames = sorted({tf.child_frame_id for _, tf in items})
+        if child_frame is None and len(frames) > 1:
+            raise DataError(f"{bag}: topic {topic} holds the transforms of several child frames "
+                            f"({', '.join(frames)}); pass child_frame= to pick one.")
+    else:
+        items = messages
+    if child_frame is not None:
+        kept = [(t, m) for t, m in items if getattr(m, "child_frame_id", child_frame)
+                == child_frame]
+        if not kept:
+            frames = sorted({getattr(m, "child_frame_id", "") for _, m in items})
+            raise DataError(f"{bag}: topic {topic} has no message of child frame "
+                            f"{child_frame!r}; its child frames are {', '.join(frames)}.")
+        items = kept
+    poses = [_pose_of(m, msgtype) for _, m in items]
+    pos = np.array([[p.x, p.y, p.z] for p, _ in poses], dtype=float)
+    quat = np.array([[q.w, q.x, q.y, q.z] for _, q in poses], dtype=float)
+    return {"bag_time": np.array([t for t, _ in items], dtype=np.int64),
+            "header_time": np.array([_stamp(m.header) for _, m in items], dtype=np.int64),
+            "position": pos, "orientation": quat}
+
+
+def _pose_of(msg: Any, msgtype: str) -> tuple[Any, Any]:
+    """(position, orientation) of a pose-carrying message."""
+    if msgtype in ("geometry_msgs/TransformStamped", "tf2_msgs/TFMessage"):
+        return msg.transform.translation, msg.transform.rotation
+    pose = msg.pose.pose if msgtype != "geometry_msgs/PoseStamped" else msg.pose
+    return pose.position, pose.orientation
+
+
+def _joint_arrays(bag: Path, topic: str, messages: list[tuple[int, Any]]) -> dict[str, Any]:
+    names = tuple(messages[0][1].name)
+    rows = []
+    for i, (_, msg) in enumerate(messages):
+        position = np.asarray(msg.position, dtype=float)
+        if tuple(msg.name) != names:
+            if sorted(msg.name) != sorted(names) or len(position) != len(names):
+                raise DataError(f"{bag}: joint state {i} on {topic} names the joints "
+                                f"{list(msg.name)}, the first one {list(names)}; record the "
+                                "same joints in every message.")
+            position = position[[list(msg.name).index(n) for n in names]]
+        if len(position) != len(names):
+            raise DataError(f"{bag}: joint state {i} on {topic} has {len(position)} positions "
+                            f"for {len(names)} joint names.")
+        rows.append(position)
+    return {"bag_time": np.array([t for t, _ in messages], dtype=np.int64),
+            "header_time": np.array([_stamp(m.header) for _, m in messages], dtype=np.int64),
+            "position": np.array(rows, dtype=float).reshape(len(rows), len(names)),
+            "joint_names": names}

@@ -124,12 +124,32 @@ def _components(text: str | None) -> int | str | None:
     return k
 
 
-def _load_data(spec: str, subsample: int, kind: str = "position") -> Any:
+def _bag_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ROS bag options given on the command line (--topic, --child-frame, --gap)."""
+    options: dict[str, Any] = {}
+    if args.topic is not None:
+        options["topic"] = args.topic
+    if args.child_frame is not None:
+        options["child_frame"] = args.child_frame
+    if args.gap is not None:
+        text = args.gap.strip().lower()
+        if text in ("auto", "none"):
+            options["gap"] = None if text == "none" else "auto"
+        else:
+            try:
+                options["gap"] = float(text)
+            except ValueError:
+                raise ValueError(f"--gap must be auto, none or a number of seconds; got "
+                                 f"{args.gap!r}.") from None
+    return options
+
+
+def _load_data(spec: str, subsample: int, kind: str = "position", **bag: Any) -> Any:
     from ..data import load_data
     from ..demos import Demonstrations
     from ..demos import subsample as subsample_demos
 
-    demos = load_data(spec, kind=kind)
+    demos = load_data(spec, kind=kind, **bag)
     if subsample > 1:
         if not isinstance(demos, Demonstrations):
             raise ValueError("--subsample works on position demonstrations only; drop it for "
@@ -177,13 +197,28 @@ def _certificate_line(model: Any, demos: Any = None) -> str:
 
 
 # -- commands -----------------------------------------------------------------------------------
+def _fit_method(method: str | None, demos: Any) -> str:
+    """--method, by default seds for positions and pose for pose demonstrations."""
+    from ..methods import POSE_METHODS
+    from ..pose import PoseDemonstrations
+
+    is_pose = isinstance(demos, PoseDemonstrations)
+    if method is None:
+        return POSE_METHODS[0] if is_pose else "seds"
+    if is_pose != (method in POSE_METHODS):
+        data = "pose" if is_pose else "position"
+        want = ", ".join(POSE_METHODS) if is_pose else "a position method such as seds"
+        raise ValueError(f"--method {method} does not fit {data} demonstrations; use {want}.")
+    return method
+
+
 def cmd_fit(args: argparse.Namespace) -> None:
     from ..io import save
 
     out = Path(args.output)
     _check_output(out, args.force)
-    demos = _load_data(args.data, args.subsample, args.kind)
-    model, _ = _fit(args.method, demos, _components(args.k), args.seed)
+    demos = _load_data(args.data, args.subsample, args.kind, **_bag_options(args))
+    model, _ = _fit(_fit_method(args.method, demos), demos, _components(args.k), args.seed)
     save(model, out, overwrite=args.force)
     print(f"wrote {out}")
     print(_certificate_line(model, demos))
@@ -230,7 +265,7 @@ def _evaluate(model: Any, demos: Any) -> dict[str, Any]:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     model = _load_model(args.model)
-    demos = _load_data(args.data, args.subsample, args.kind)
+    demos = _load_data(args.data, args.subsample, args.kind, **_bag_options(args))
     metrics = _evaluate(model, demos)
     if args.json:
         print(json.dumps({k: v for k, v in metrics.items()}, sort_keys=True))
@@ -247,7 +282,8 @@ def cmd_plot(args: argparse.Namespace) -> None:
     out = Path(args.output)
     check_figure_path(out, args.force)
     model = _load_model(args.model)
-    demos = _load_data(args.data, args.subsample, args.kind) if args.data else None
+    demos = (_load_data(args.data, args.subsample, args.kind, **_bag_options(args))
+             if args.data else None)
     paths = None
     if demos is not None:
         paths = rollout(model, demos.starts).positions
@@ -412,6 +448,8 @@ def cmd_datasets(args: argparse.Namespace) -> None:
         for i in range(0, len(names), 6):
             print("  " + "  ".join(f"lasa:{n}" for n in names[i:i + 6]))
     print("files: .csv (long form), .npy/.npz, .mat (LASA or phys-gmm layout)")
+    print("ROS bags: .bag, .mcap, rosbag2 folders or folders of bags, with --topic (PoseStamped, "
+          "TransformStamped, TF, Odometry, JointState; pip install 'stableds[ros]')")
     print("methods:")
     for name, (_, description) in METHODS.items():
         print(f"  {name:<18} {description}")
@@ -486,7 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog="stableds", description=(
         "Learn provably stable dynamical systems from demonstrations, evaluate and run them. "
-        "DATA is a file (.csv, .npy, .npz, .mat), lasa:NAME or builtin:NAME."))
+        "DATA is a file (.csv, .npy, .npz, .mat), a ROS bag (.bag, .mcap, rosbag2 folder, "
+        "or a folder of bags; pip install 'stableds[ros]'), lasa:NAME or builtin:NAME."))
     parser.add_argument("--version", action="version", version=f"stableds {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -500,11 +539,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="keep every N-th sample of each demo (default 1)")
         p.add_argument("--kind", default="position", choices=["position", "pose"],
                        help="for files: 'pose' reads x,y,z + qw,qx,qy,qz demonstrations")
+        p.add_argument("--topic", default=None,
+                       help="ROS bags: the topic to read (PoseStamped, TransformStamped, TF, "
+                            "Odometry, JointState; default: the bag's only such topic)")
+        p.add_argument("--child-frame", default=None, dest="child_frame",
+                       help="ROS bags: the child frame of a /tf topic")
+        p.add_argument("--gap", default=None, metavar="SECONDS",
+                       help="ROS bags: a pause longer than this starts a new demo (default "
+                            "auto: 10x the median sample period; none: one demo per bag)")
 
     p = add("fit", cmd_fit, "fit a model to demonstrations and write it as JSON")
     p.add_argument("data", metavar="DATA")
-    p.add_argument("--method", default="seds", choices=list(METHODS), metavar="METHOD",
-                   help=f"one of: {', '.join(METHODS)} (default seds)")
+    p.add_argument("--method", default=None, choices=list(METHODS), metavar="METHOD",
+                   help=f"one of: {', '.join(METHODS)} (default seds; pose for --kind pose "
+                        "data)")
     p.add_argument("-k", default=None, metavar="K",
                    help="number of Gaussians, or bic/aic (default: the method's own rule)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.json)")

@@ -1,4 +1,4 @@
-"""Read demonstrations from files: CSV, NumPy ``.npy`` / ``.npz`` and MATLAB ``.mat``.
+"""Read demonstrations from files: CSV, NumPy ``.npy`` / ``.npz``, MATLAB ``.mat`` and ROS bags.
 
 One reader stack for every kind of demonstration: :func:`read_raw` turns a file (a path, a
 binary or text file object, or bytes) into :class:`RawData`, the file's named columns (CSV) or
@@ -62,6 +62,32 @@ Quaternions are (w, x, y, z), as in :mod:`stableds.math.quaternion`; a pose row 
     ``t_0, t_1, ...``. Both accept ``attractor`` ``(7,)`` (also spelt ``target``, as files
     written before the names were unified) and ``dt`` (a scalar); other keys are refused.
 
+ROS bags (``kind="position"`` or ``"pose"``)
+--------------------------------------------
+A rosbag1 ``.bag`` file, a rosbag2 folder (``metadata.yaml`` + sqlite3 or MCAP storage), a bare
+``.mcap`` / ``.db3`` file, a folder of such bags, or a list of them; read with the optional
+``rosbags`` package (``pip install 'stableds[ros]'``, no ROS installation needed) through
+:func:`stableds.io.read_rosbag`. ``topic=`` names the topic (default: the bag's only topic of a
+supported type). Message types and the state they give:
+
+* ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``, ``TransformStamped``,
+  ``nav_msgs/Odometry`` and ``tf2_msgs/TFMessage`` (``/tf``; ``child_frame=`` picks the frame
+  when it holds several): the position ``x, y, z`` (``kind="position"``) or the pose
+  ``x, y, z`` + quaternion (``kind="pose"``; ROS' (x, y, z, w) is reordered to (w, x, y, z),
+  signs are made continuous by :class:`~stableds.pose.PoseDemonstrations`).
+* ``sensor_msgs/JointState``: the joint positions (``kind="position"`` only), joints in the
+  order of the first message (later messages are reordered by name).
+
+Time stamps are the messages' header stamps, or the time the recorder received them (the bag
+time) when any header stamp is zero (unset); samples are sorted by them and times start at 0 for
+each demonstration. Velocities are finite differences of the positions (and quaternions), as for
+files without velocities. Demonstrations: one per bag; within a bag, a new demonstration starts
+after a pause in the messages longer than ``gap`` (default ``"auto"``: ``BAG_GAP_FACTOR`` = 10
+times the bag's median sample period; a number of seconds; or ``None``, never split). Pieces of
+fewer than 3 samples between pauses are dropped with a warning. The demonstrations' metadata
+holds ``source``, ``layout`` (``"rosbag"``), ``topic``, ``msgtype``, ``time_source``
+(``"header"`` or ``"bag"``) and, for joint states, ``joint_names``.
+
 Keyword arguments of :func:`load_demos` take precedence over values stored in the file; ``dt``
 is only used where the file has no time stamps.
 """
@@ -86,11 +112,11 @@ from scipy.io.matlab import MatReadError, mat_struct
 from .._validation import check_option
 from ..demos import MIN_SAMPLES, VELOCITY_METHODS, Demonstrations
 from ..exceptions import DataError
-from ..io import read_bytes
+from ..io import is_rosbag, read_bytes, read_rosbag, rosbag_paths
 from ..pose import PoseDemonstrations
 
 __all__ = ["load_demos", "read_raw", "RawData", "KINDS", "SUPPORTED_EXTENSIONS",
-           "POSE_EXTENSIONS", "POSE_COLUMNS", "VELOCITY_COLUMN_PATTERNS"]
+           "POSE_EXTENSIONS", "POSE_COLUMNS", "VELOCITY_COLUMN_PATTERNS", "BAG_GAP_FACTOR"]
 
 KINDS = ("position", "pose")
 SUPPORTED_EXTENSIONS = (".csv", ".npy", ".npz", ".mat")
@@ -109,6 +135,10 @@ _PER_DEMO_KEY = re.compile(r"^(demo|pos|vel|t)_(\d+)$")
 _PER_POSE_KEY = re.compile(r"^(pose|t)_(\d+)$")
 _LINEAR_ALIASES = {c: (f"v{c}", f"d{c}", f"{c}dot", f"{c}_dot") for c in "xyz"}
 _ANGULAR_ALIASES = {c: (f"w{c}", f"omega_{c}") for c in "xyz"}
+#: ``gap="auto"``: a ROS bag is split where consecutive samples are more than this many
+#: median sample periods apart.
+BAG_GAP_FACTOR = 10.0
+_BAG_FORMAT = "rosbag"
 
 
 @dataclass(frozen=True)
@@ -119,12 +149,17 @@ class RawData:
     ----------
     source : str
         The file as messages name it (its path, or the name given with bytes / a file object).
-    format : {"csv", "npy", "npz", "mat"}
+    format : {"csv", "npy", "npz", "mat", "rosbag"}
     fields : dict
         ``csv``: column name (as in the header) -> ``(n_rows,)`` float array, or an object
         array of stripped strings for the text columns ``demo`` and ``status``. ``npy``:
         ``{"array": ndarray}``. ``npz``: key -> float array. ``mat``: variable -> value as
         :func:`scipy.io.loadmat` returns it (``squeeze_me=False``, ``struct_as_record=False``).
+        ``rosbag``: ``bag`` (n,) int (the bag of each sample, in the order of ``bags``), ``t``
+        (n,) float seconds from the first sample of its bag, sorted within each bag,
+        ``position`` (n, d) and, for pose messages, ``orientation`` (n, 4) (w, x, y, z); and
+        as text ``bags`` (tuple of str), ``topic``, ``msgtype``, ``time_source`` (``"header"``
+        or ``"bag"``), ``joint_names`` (tuple, joint states only).
     lines : ndarray of int, optional
         ``csv``: the file line number of every row (for messages).
     """
@@ -157,16 +192,18 @@ class _RawDemos:
 
 def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
                velocity_method: str = "forward", kind: str = "position",
-               format: str | None = None, name: str | None = None) -> Any:
-    """Read demonstrations from a ``.csv``, ``.npy``, ``.npz`` or ``.mat`` file.
+               format: str | None = None, name: str | None = None, topic: str | None = None,
+               child_frame: str | None = None, gap: float | str | None = "auto") -> Any:
+    """Read demonstrations from a ``.csv``, ``.npy``, ``.npz`` or ``.mat`` file, or ROS bags.
 
     The accepted layouts are described in the module docstring.
 
     Parameters
     ----------
-    source : str, path-like, bytes or file object
+    source : str, path-like, bytes, file object, or a list of paths
         The file: a path (its extension selects the reader), the file's content as bytes, or
-        an open binary or text file object (``read()`` is called once).
+        an open binary or text file object (``read()`` is called once). ROS bags: a ``.bag`` /
+        ``.mcap`` / ``.db3`` file, a rosbag2 folder, a folder of bags, or a list of bags.
     dt : float, optional
         Sampling period in seconds, used when the file has no time stamps (default: the file's
         ``dt`` if it has one, else 1.0).
@@ -187,11 +224,20 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     name : str, optional
         Name of the demonstrations and of the file in messages; default: the path (or the file
         object's ``name``), the demonstrations named after its stem.
+    topic : str, optional
+        ROS bags: the topic to read (default: the bag's only topic of a supported type).
+    child_frame : str, optional
+        ROS bags: the child frame of ``tf2_msgs/TFMessage`` topics (and a filter for
+        ``TransformStamped`` / ``Odometry``).
+    gap : "auto", float or None, default "auto"
+        ROS bags: a pause longer than this (seconds; ``"auto"``: ``BAG_GAP_FACTOR`` median
+        sample periods) starts a new demonstration; ``None`` keeps one per bag.
 
     Returns
     -------
     Demonstrations or PoseDemonstrations
-        Named after the file stem; ``metadata`` of positions holds ``source`` and ``layout``.
+        Named after the file stem; ``metadata`` of positions holds ``source`` and ``layout``
+        (and, from ROS bags, ``topic``, ``msgtype``, ``time_source``, ``joint_names``).
 
     Raises
     ------
@@ -204,11 +250,19 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     DataError
         Unknown format, unreadable, corrupt or empty file, a layout that is not recognised,
         NaN/inf values or cells that are not numbers, demos of different dimension, a demo with
-        fewer than 3 points, a CSV without a ``demo`` column or without position columns. The
-        message names the file.
+        fewer than 3 points, a CSV without a ``demo`` column or without position columns; for
+        ROS bags a missing topic (the bag's topics are listed), an unsupported message type
+        (the supported ones are listed), an empty topic, joint states with ``kind="pose"``.
+        The message names the file.
+    ImportError
+        A ROS bag without the ``rosbags`` package (the message gives the install command).
     """
     check_option(velocity_method, "velocity_method", VELOCITY_METHODS)
     kind = check_option(kind, "kind", KINDS)
+    if _is_bag_source(source, format):
+        return _bag_demos(source, kind=kind, dt=dt, attractor=attractor,
+                          velocity_method=velocity_method, name=name, topic=topic,
+                          child_frame=child_frame, gap=gap)
     src = _open(source, format, name, POSE_EXTENSIONS if kind == "pose" else SUPPORTED_EXTENSIONS,
                 " for pose demonstrations" if kind == "pose" else "")
     raw = _parse(src)
@@ -227,12 +281,13 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     return replace(demos, metadata={"source": raw.source, "layout": found.layout})
 
 
-def read_raw(source: Any, *, format: str | None = None, name: str | None = None) -> RawData:
-    """The named columns (CSV) or arrays (NumPy, MATLAB) of a file, not yet interpreted.
+def read_raw(source: Any, *, format: str | None = None, name: str | None = None,
+             topic: str | None = None, child_frame: str | None = None) -> RawData:
+    """The named columns (CSV) or arrays (NumPy, MATLAB, ROS bags) of a file, not yet interpreted.
 
     Parameters
     ----------
-    source, format, name
+    source, format, name, topic, child_frame
         As in :func:`load_demos`.
 
     Returns
@@ -245,8 +300,13 @@ def read_raw(source: Any, *, format: str | None = None, name: str | None = None)
         As in :func:`load_demos`.
     DataError
         Unknown format, empty, unreadable or corrupt file, a CSV cell that is not a number, a
-        CSV row with the wrong number of fields, NumPy object arrays.
+        CSV row with the wrong number of fields, NumPy object arrays; ROS bags as in
+        :func:`load_demos`.
+    ImportError
+        A ROS bag without the ``rosbags`` package.
     """
+    if _is_bag_source(source, format):
+        return _read_bags(source, name, topic, child_frame)
     return _parse(_open(source, format, name, SUPPORTED_EXTENSIONS, ""))
 
 
@@ -808,3 +868,117 @@ def _read_mat(src: _Source) -> RawData:
 
 
 _READERS = {"csv": _read_csv, "npy": _read_npy, "npz": _read_npz, "mat": _read_mat}
+
+
+# -- ROS bags ----------------------------------------------------------------------------------
+def _is_bag_source(source: Any, format: str | None) -> bool:
+    """A ROS bag, a folder holding bags, or a list of paths (``format="rosbag"`` forces it)."""
+    if format is not None and str(format).lower().lstrip(".") == _BAG_FORMAT:
+        return True
+    if isinstance(source, (list, tuple)):
+        return all(isinstance(p, (str, os.PathLike)) for p in source)
+    if not isinstance(source, (str, os.PathLike)):
+        return False
+    path = Path(source).expanduser()
+    return is_rosbag(path) or (path.is_dir() and any(is_rosbag(p) for p in path.iterdir()))
+
+
+def _read_bags(source: Any, name: str | None, topic: str | None,
+               child_frame: str | None) -> RawData:
+    bags = rosbag_paths(source)
+    parts = [read_rosbag(bag, topic, child_frame=child_frame) for bag in bags]
+    first = parts[0]
+    label = name if name is not None else (str(source) if not isinstance(source, (list, tuple))
+                                           else ", ".join(map(str, bags)))
+    for bag, part in zip(bags[1:], parts[1:], strict=True):
+        if (part["msgtype"], part["position"].shape[1]) != (first["msgtype"],
+                                                             first["position"].shape[1]):
+            raise DataError(f"{bag}: topic {part['topic']} holds {part['msgtype']} of dimension "
+                            f"{part['position'].shape[1]}, {bags[0]} {first['msgtype']} of "
+                            f"dimension {first['position'].shape[1]}; give bags of one "
+                            "recording setup.")
+        if part.get("joint_names") != first.get("joint_names"):
+            raise DataError(f"{bag}: joints {list(part['joint_names'])} differ from "
+                            f"{bags[0]}'s {list(first['joint_names'])}.")
+    header = all(np.all(p["header_time"] > 0) for p in parts)
+    fields: dict[str, Any] = {"bag": [], "t": [], "position": []}
+    if "orientation" in first:
+        fields["orientation"] = []
+    for i, part in enumerate(parts):
+        stamps = part["header_time"] if header else part["bag_time"]
+        order = np.argsort(stamps, kind="stable")
+        fields["bag"].append(np.full(len(order), i))
+        fields["t"].append((stamps[order] - stamps[order[0]]) / 1e9)
+        for key in ("position", "orientation"):
+            if key in fields:
+                fields[key].append(part[key][order])
+    fields = {k: np.concatenate(v) for k, v in fields.items()}
+    fields.update(bags=tuple(map(str, bags)), topic=first["topic"], msgtype=first["msgtype"],
+                  time_source="header" if header else "bag")
+    if "joint_names" in first:
+        fields["joint_names"] = first["joint_names"]
+    return RawData(label, _BAG_FORMAT, fields)
+
+
+def _bag_pieces(raw: RawData, gap: float | str | None) -> list[np.ndarray]:
+    """Row indices of each demonstration: one per bag, split at pauses longer than ``gap``."""
+    if isinstance(gap, str):
+        check_option(gap, "gap", ("auto",))
+    elif gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float))
+                              or not np.isfinite(gap) or gap <= 0):
+        raise ValueError(f"gap must be 'auto', a positive number of seconds or None; got "
+                         f"{gap!r}.")
+    bag, t = raw.fields["bag"], raw.fields["t"]
+    pieces: list[np.ndarray] = []
+    dropped = []
+    for i in range(len(raw.fields["bags"])):
+        rows = np.flatnonzero(bag == i)
+        steps = np.diff(t[rows])
+        if gap is None or len(steps) == 0:
+            cuts = np.array([], dtype=int)
+        else:
+            limit = BAG_GAP_FACTOR * float(np.median(steps)) if gap == "auto" else float(gap)
+            cuts = np.flatnonzero(steps > limit) + 1
+        for piece in np.split(rows, cuts):
+            if len(piece) < MIN_SAMPLES and len(cuts):
+                dropped.append((raw.fields["bags"][i], float(t[piece[0]]), len(piece)))
+            else:
+                pieces.append(piece)
+    if dropped:
+        what = ", ".join(f"{b} at {s:.3g} s ({n})" for b, s, n in dropped[:5])
+        warnings.warn(f"{raw.source}: dropped {len(dropped)} piece(s) of fewer than {MIN_SAMPLES} "
+                      f"samples between pauses: {what}.", UserWarning, stacklevel=4)
+    if not pieces:
+        raise DataError(f"{raw.source}: every piece between pauses has fewer than {MIN_SAMPLES} "
+                        "samples; pass gap=None to keep each bag as one demonstration.")
+    return pieces
+
+
+def _bag_demos(source: Any, *, kind: str, dt: float | None, attractor: Any,
+               velocity_method: str, name: str | None, topic: str | None,
+               child_frame: str | None, gap: float | str | None) -> Any:
+    raw = _read_bags(source, name, topic, child_frame)
+    f = raw.fields
+    pieces = _bag_pieces(raw, gap)
+    times = [f["t"][p] - f["t"][p[0]] for p in pieces]
+    stem = Path(raw.fields["bags"][0]).stem if name is None else Path(name).stem
+    stem = stem or "demos"
+    meta = {"source": raw.source, "layout": _BAG_FORMAT, "topic": f["topic"],
+            "msgtype": f["msgtype"], "time_source": f["time_source"]}
+    if "joint_names" in f:
+        meta["joint_names"] = list(f["joint_names"])
+    try:
+        if kind == "pose":
+            if "orientation" not in f:
+                raise DataError(f"topic {f['topic']} holds {f['msgtype']} (joint positions), "
+                                "not poses; read it with kind='position'.")
+            return PoseDemonstrations.from_arrays(
+                [f["position"][p] for p in pieces], [f["orientation"][p] for p in pieces],
+                times=times, dt=dt, attractor=attractor, velocity_method=velocity_method,
+                name=stem)
+        demos = Demonstrations.from_arrays(
+            [f["position"][p] for p in pieces], None, times, dt=dt, attractor=attractor,
+            velocity_method=velocity_method, name=stem)
+    except DataError as exc:
+        raise DataError(f"{raw.source}: {exc}") from None
+    return replace(demos, metadata=meta)
