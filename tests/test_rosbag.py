@@ -286,3 +286,43 @@ def test_cli_reports_a_missing_topic_in_one_line(poses, tmp_path, capsys):
     assert code == 2 and len(err) == 1 and "its topics are /ee_pose" in err[0]
     assert main(["datasets"]) in (0, None)
     assert "ROS bags" in capsys.readouterr().out
+
+
+def test_without_rosbags_the_error_gives_the_install_command(poses, tmp_path, monkeypatch,
+                                                            capsys):
+    bag = write_bag(tmp_path / "x.bag", "ros1",
+                    pose_messages(ROS1, poses, "geometry_msgs/msg/PoseStamped"))
+    monkeypatch.setitem(__import__("sys").modules, "rosbags.highlevel", None)
+    with pytest.raises(ImportError, match=r"pip install 'stableds\[ros\]'"):
+        load_demos(bag)
+    with pytest.raises(SystemExit):
+        main(["fit", str(bag), "-o", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "stableds[ros]" in err[0]
+
+
+def test_cli_gap_option(poses, tmp_path, capsys):
+    bag = write_bag(tmp_path / "x.bag", "ros1",
+                    pose_messages(ROS1, poses, "geometry_msgs/msg/PoseStamped"))
+    with pytest.raises(SystemExit):
+        main(["fit", str(bag), "--gap", "soon", "-o", str(tmp_path / "m.json")])
+    assert "--gap must be auto, none or a number of seconds" in capsys.readouterr().err
+    out = tmp_path / "m.json"
+    assert main(["fit", str(bag), "--gap", "none", "--method", "lpvds-qlf", "-o",
+                 str(out)]) in (0, None)
+    assert load(out).n_dims_ == 3
+    capsys.readouterr()
+
+
+def test_short_pieces_between_pauses_are_dropped_with_a_warning(poses, tmp_path):
+    msgs = pose_messages(ROS1, poses, "geometry_msgs/msg/PoseStamped")
+    last = msgs[-1][2]
+    for j in range(2):  # two stray messages 5 s after the recording
+        ns = last + 5 * NS + j * 40_000_000
+        msgs.append(("/ee_pose", "geometry_msgs/msg/PoseStamped", ns,
+                     message(ROS1, "geometry_msgs/msg/PoseStamped", ns, [1.0, 1.0, 1.0],
+                             [1.0, 0.0, 0.0, 0.0])))
+    bag = write_bag(tmp_path / "x.bag", "ros1", msgs)
+    with pytest.warns(UserWarning, match=r"dropped 1 piece\(s\) of fewer than 3 samples"):
+        demos = load_demos(bag, kind="pose")
+    _same_poses(demos, poses)

@@ -333,7 +333,7 @@ def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs:
         ``lasa:NAME`` (keyword ``subsample`` allowed; NAME case-insensitive), ``builtin:NAME``
         (no keywords), or a file for :func:`~stableds.data.loaders.load_demos` (its path,
         bytes or a file object; keywords ``dt``, ``attractor``, ``velocity_method``,
-        ``format``, ``name``).
+        ``format``, ``name``, and for ROS bags ``topic``, ``child_frame``, ``gap``).
     kind : {"position", "pose"}
         How a file is read (see :func:`~stableds.data.loaders.load_demos`); LASA shapes are
         positions, and built-in sets carry their own kind (``pose6d`` is a pose set).
