@@ -540,8 +540,7 @@ def rosbag_paths(source: Any) -> list[Path]:
         if is_rosbag(path):
             out.append(path)
         elif path.is_dir() and len(paths) == 1:
-            inner = sorted(p for p in path.iterdir() if is_rosbag(p) and not
-                           (p.suffix.lower() == ".db3" and (path / "metadata.yaml").exists()))
+            inner = sorted(p for p in path.iterdir() if is_rosbag(p))
             if not inner:
                 raise DataError(f"{path} is a folder without ROS bags (.bag, .mcap, .db3 files "
                                 "or rosbag2 folders holding metadata.yaml).")

@@ -79,14 +79,15 @@ supported type). Message types and the state they give:
   order of the first message (later messages are reordered by name).
 
 Time stamps are the messages' header stamps, or the time the recorder received them (the bag
-time) when any header stamp is zero (unset); samples are sorted by them and times start at 0 for
-each demonstration. Velocities are finite differences of the positions (and quaternions), as for
-files without velocities. Demonstrations: one per bag; within a bag, a new demonstration starts
-after a pause in the messages longer than ``gap`` (default ``"auto"``: ``BAG_GAP_FACTOR`` = 10
-times the bag's median sample period; a number of seconds; or ``None``, never split). Pieces of
-fewer than 3 samples between pauses are dropped with a warning. The demonstrations' metadata
-holds ``source``, ``layout`` (``"rosbag"``), ``topic``, ``msgtype``, ``time_source``
-(``"header"`` or ``"bag"``) and, for joint states, ``joint_names``.
+time) when any header stamp of the bags is zero (unset); samples are sorted by them and times
+start at 0 for each demonstration. Velocities are finite differences of the positions (and
+quaternions), as for files without velocities. Demonstrations: one per bag; within a bag, a
+new demonstration starts after a pause in the messages longer than ``gap`` (default
+``"auto"``: ``BAG_GAP_FACTOR`` = 10 times the bag's median sample period; a number of seconds;
+or ``None``, never split). Pieces of fewer than 3 samples between pauses are dropped with a
+warning. Position demonstrations' metadata holds ``source``, ``layout`` (``"rosbag"``),
+``topic``, ``msgtype``, ``time_source`` (``"header"`` or ``"bag"``) and, for joint states,
+``joint_names``.
 
 Keyword arguments of :func:`load_demos` take precedence over values stored in the file; ``dt``
 is only used where the file has no time stamps.
