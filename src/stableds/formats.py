@@ -282,7 +282,7 @@ def _count(value: Any, key: str, source: str) -> int:
 def _parse(text: str, source: str) -> dict[str, Any]:
     """The parameters of an lpvDS YAML text as arrays (covariances not yet checked)."""
     try:
-        doc = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        doc = yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no Python objects
     except yaml.YAMLError as exc:
         raise ModelFileError(f"{source} is not a valid YAML file ({exc}).") from None
     except RecursionError:
