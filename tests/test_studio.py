@@ -512,7 +512,9 @@ def test_rollout_duration_gives_the_start_of_the_path(client, lpv_fit):
     assert whole["status"] == "converged" and part["status"] == "max_steps"
     assert len(part["points"]) == 21 and len(whole["points"]) > 21
     np.testing.assert_allclose(part["points"], whole["points"][:21], rtol=0, atol=1e-9)
-    for bad in (0, -1.0, "1", True, float("nan")):
+    for bad in (0, -1.0, "1", True, 1e400):      # 1e400 is sent as Infinity, not JSON
         resp = client.post("/api/rollout", json={**body, "duration": bad})
-        assert resp.status_code == 400 and "'duration' must be" in resp.json["error"], bad
+        assert resp.status_code == 400, bad
+        assert "'duration' must be" in resp.json["error"] if bad != 1e400 \
+            else "Infinity is not a JSON number" in resp.json["error"], resp.json
 

@@ -9,7 +9,7 @@ from typing import Any
 from ...demos import Demonstrations
 from ...exceptions import DataError
 from .errors import RequestError
-from .payloads import demos_payload
+from .payloads import demos_payload, shown
 
 __all__ = ["load_dataset", "load_upload", "dataset_catalog"]
 
@@ -27,7 +27,7 @@ def load_dataset(spec: Any) -> dict[str, Any]:
     from ...data import load_data
 
     if not isinstance(spec, str) or spec.partition(":")[0].lower() not in ("builtin", "lasa"):
-        raise RequestError(f"dataset must be 'builtin:NAME' or 'lasa:NAME'; got {spec!r}.")
+        raise RequestError(f"dataset must be 'builtin:NAME' or 'lasa:NAME'; got {shown(spec)}.")
     demos = load_data(spec)
     if not isinstance(demos, Demonstrations):
         raise DataError(f"{spec} holds {type(demos).__name__}, not position demonstrations; the "

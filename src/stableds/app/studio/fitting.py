@@ -59,7 +59,15 @@ def fit_with_progress(model: DynamicalSystem, demos: Demonstrations, job: Job) -
 
     The samplers report each sweep as a record on the ``stableds.mixture`` logger (see
     :func:`stableds.mixture.fit_clustering`); a handler that keeps only this thread's records
-    turns them into job progress, so the model's settings are never touched.
+    turns them into job progress, so the model's settings are never touched. Each record is
+    also a cancellation checkpoint: the handler raises
+    :class:`~stableds.app.studio.jobs.JobCancelled` (which ends ``model.fit``) once the job
+    is cancelled.
+
+    Raises
+    ------
+    JobCancelled
+        The job was cancelled during a clustering sweep.
     """
     job.update(progress={"stage": "fitting"})
     handler = _SweepHandler(job, threading.get_ident())
@@ -85,3 +93,4 @@ class _SweepHandler(logging.Handler):
             self.job.update(progress={"stage": "clustering", "iteration": int(record.iteration),
                                       "n_iter": int(record.n_iter),
                                       "k": int(record.n_components)})
+            self.job.raise_if_cancelled()  # logging.Handler.handle lets it reach the sampler

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from ...demos import Demonstrations
 from ...ds.base import DynamicalSystem
 from .errors import UnknownIdError
+from .payloads import shown
 
 __all__ = ["FittedModel", "ModelStore", "MAX_MODELS"]
 
@@ -65,6 +66,6 @@ class ModelStore:
         with self._lock:
             if model_id not in self._models:
                 raise UnknownIdError(
-                    f"no fitted model {model_id!r}: the studio keeps the last {self.max_models} "
-                    "models of this server run; press Fit again.")
+                    f"no fitted model {shown(model_id)}: the studio keeps the last "
+                    f"{self.max_models} models of this server run; press Fit again.")
             return self._models[model_id]

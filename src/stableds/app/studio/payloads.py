@@ -21,13 +21,22 @@ from ...demos import Demonstrations, smooth, subsample
 from ...exceptions import DataError
 from .errors import RequestError
 
-__all__ = ["require", "parse_demos", "demos_payload", "demos_csv", "parse_box", "default_box",
-           "parse_components", "MAX_POINTS_PER_DEMO", "MAX_REQUEST_POINTS"]
+__all__ = ["require", "shown", "floats", "parse_demos", "demos_payload", "demos_csv",
+           "parse_box", "default_box", "parse_components", "MAX_POINTS_PER_DEMO",
+           "MAX_REQUEST_POINTS", "MAX_NAME_CHARS"]
 
 #: Loaded datasets are subsampled to at most this many samples per demonstration.
 MAX_POINTS_PER_DEMO = 200
 #: Most points of one request (all demos together).
 MAX_REQUEST_POINTS = 50_000
+#: Longest name of a set of demonstrations.
+MAX_NAME_CHARS = 200
+
+
+def shown(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages that quote a request."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def require(payload: Any, key: str, kind: type | tuple[type, ...], what: str) -> Any:
@@ -46,6 +55,26 @@ def require(payload: Any, key: str, kind: type | tuple[type, ...], what: str) ->
     if not isinstance(value, kind):
         raise RequestError(f"{key!r} must be {what}; got {type(value).__name__}.")
     return value
+
+
+def floats(value: Any, what: str, *, ndim: int) -> np.ndarray:
+    """A request's numbers as a float array (:func:`stableds._validation.as_float_array`).
+
+    Raises
+    ------
+    RequestError
+        Not numbers (text, objects, ragged lists): a malformed request.
+    DataError
+        Numbers the library refuses (NaN, infinite, wrong shape).
+    """
+    try:
+        return as_float_array(value, what, ndim=ndim)
+    except TypeError as exc:
+        raise RequestError(str(exc)) from None
+    except ValueError as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise RequestError(f"{what} must be a list of numbers of equal length; {exc}") from None
 
 
 def parse_demos(payload: Any) -> Demonstrations:
@@ -69,13 +98,12 @@ def parse_demos(payload: Any) -> Demonstrations:
         if len(points) < 3:
             raise DataError(f"demonstration {m + 1} has {len(points)} point(s); each needs at "
                             "least 3. Draw a longer stroke or undo this one.")
-        positions.append(as_float_array(points, f"demos[{m}].points", ndim=2))
+        positions.append(floats(points, f"demos[{m}].points", ndim=2))
         stamps = demo.get("times")
-        times.append(None if stamps is None
-                     else as_float_array(stamps, f"demos[{m}].times", ndim=1))
+        times.append(None if stamps is None else floats(stamps, f"demos[{m}].times", ndim=1))
         vel = demo.get("velocities")
         velocities.append(None if vel is None
-                          else as_float_array(vel, f"demos[{m}].velocities", ndim=2))
+                          else floats(vel, f"demos[{m}].velocities", ndim=2))
     n_points = sum(len(p) for p in positions)
     if n_points > MAX_REQUEST_POINTS:
         raise RequestError(f"the demonstrations have {n_points} points; the studio accepts at "
@@ -85,11 +113,17 @@ def parse_demos(payload: Any) -> Demonstrations:
     if any(v is None for v in velocities) and not all(v is None for v in velocities):
         raise RequestError("give 'velocities' for every demonstration or for none.")
     attractor = payload.get("attractor")
+    name = payload.get("name") or "drawn"
+    if not isinstance(name, str) or len(name) > MAX_NAME_CHARS:
+        raise RequestError(f"'name' must be a text of at most {MAX_NAME_CHARS} characters; got "
+                           f"{type(name).__name__} of length {len(name)}."
+                           if isinstance(name, str) else
+                           f"'name' must be a text; got {type(name).__name__}.")
     out = Demonstrations.from_arrays(
         positions, None if velocities[0] is None else velocities,
         None if times[0] is None else times, dt=payload.get("dt"),
-        attractor=None if attractor is None else as_float_array(attractor, "attractor", ndim=1),
-        name=str(payload.get("name") or "drawn"))
+        attractor=None if attractor is None else floats(attractor, "attractor", ndim=1),
+        name=name)
     if out.n_dims != 2:
         raise DataError(f"the studio works with 2-D demonstrations; these are {out.n_dims}-D.")
     return smooth(out) if payload.get("smooth") else out
@@ -109,15 +143,15 @@ def demos_payload(demos: Demonstrations, *, max_points: int = MAX_POINTS_PER_DEM
                         "2-D demonstrations only. Pick a 2-D dataset.")
     longest = max(len(p) for p in demos.positions)
     step = max(1, math.ceil(longest / max_points))
-    shown = subsample(demos, step) if step > 1 else demos
-    lower, upper = shown.bounding_box()
+    thin = subsample(demos, step) if step > 1 else demos
+    lower, upper = thin.bounding_box()
     return {
         "name": demos.name,
         "subsample": step,
         "demos": [{"points": p.tolist(), "times": t.tolist(), "velocities": v.tolist()}
-                  for p, v, t in zip(shown.positions, shown.velocities,
-                                             shown.times, strict=True)],
-        "attractor": shown.attractor.tolist(),
+                  for p, v, t in zip(thin.positions, thin.velocities, thin.times,
+                                     strict=True)],
+        "attractor": thin.attractor.tolist(),
         "box": [lower.tolist(), upper.tolist()],
     }
 
@@ -141,9 +175,12 @@ def parse_box(value: Any) -> tuple[np.ndarray, np.ndarray]:
     """
     try:
         box = as_float_array(value, "box", ndim=2)
-    except (DataError, TypeError, ValueError) as exc:
+    except (TypeError, ValueError) as exc:
         raise RequestError(f"'box' must be [[xmin, ymin], [xmax, ymax]]: {exc}") from None
-    if box.shape != (2, 2) or not np.all(box[1] > box[0]):
+    if box.shape != (2, 2):
+        raise RequestError(f"'box' must be [[xmin, ymin], [xmax, ymax]]; got an array of shape "
+                           f"{box.shape}.")
+    if not np.all(box[1] > box[0]):
         raise RequestError(f"'box' must be [[xmin, ymin], [xmax, ymax]] with xmin < xmax and "
                            f"ymin < ymax; got {box.tolist()}.")
     return box[0], box[1]
@@ -171,9 +208,9 @@ def parse_components(value: Any) -> int | str | None:
         return value
     try:
         k = int(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(inf)
         k = 0
     if isinstance(value, bool) or k < 1 or k > 20 or (isinstance(value, float) and k != value):
         raise RequestError(f"'k' must be 'auto', 'bic', 'aic' or an integer from 1 to 20; "
-                           f"got {value!r}.")
+                           f"got {shown(value)}.")
     return k

@@ -4,10 +4,18 @@ Flask is imported only when an app is built, so ``import stableds`` (and buildin
 line parser) works without it; :func:`create_app` then raises :class:`StudioUnavailableError`
 with the install hint.
 
-Routes (all JSON unless noted; errors are ``{"error": "..."}`` with status 400 for a malformed
-request, 404 for an unknown id, 422 for data or settings the library refuses, 429 when too many
-fits are waiting, 500 for anything else, with a generic message and the traceback in the
-server log)
+Every request is checked first (:mod:`stableds.app.studio.security`): ``Host`` must be the
+studio's own address, a state-changing request must come from the studio's own page
+(``Origin`` / ``Referer``), and ``/api/`` requests must carry this launch's token, which the
+page receives injected into its HTML; otherwise HTTP 403. Sizes are limited
+(:class:`stableds.app.studio.limits.Limits`): request bodies, the inflated content of uploads,
+JSON nesting; over a limit, HTTP 413.
+
+Routes (all JSON unless noted; errors are ``{"error": "..."}``, one line, with status 400 for
+a malformed request, 403 for a refused one, 404 for an unknown id, 405 for a method a route
+does not take, 409 for cancelling a job that has ended, 413 for a request over a size limit,
+422 for data or settings the library refuses, 429 when too many fits are waiting, 500 for
+anything else, with a generic message and the traceback in the server log)
 
 ============================  ================================================================
 ``GET /``                     the page (``static/index.html``; scripts and styles are served from
@@ -18,6 +26,7 @@ server log)
 ``POST /api/upload``          multipart ``file`` (.csv/.npy/.npz/.mat) → demos payload
 ``POST /api/fit``             demos, ``method``, ``k``, optional ``box`` → 202 ``{"job": id}``
 ``GET /api/job/<id>``         state, elapsed, progress; ``result`` once fitted (metrics at the end)
+``DELETE /api/job/<id>``      cancel a queued or running fit → ``{"job", "state": "cancelled"}``
 ``POST /api/rollout``         ``{model, start, target_offset}`` → the integrated path
 ``POST /api/field``           ``{model, box}`` → the field on another box
 ``GET /api/model/<id>.json``  model file (attachment)
@@ -40,8 +49,10 @@ from ...exceptions import SolverError, StableDSError
 from . import datasets as _datasets
 from . import fitting as _fitting
 from . import payloads as _payloads
-from .errors import BusyError, RequestError, UnknownIdError
-from .session import Studio
+from .errors import BusyError, ConflictError, RequestError, TooLargeError, UnknownIdError
+from .limits import MIB, Limits, check_upload, parse_json
+from .security import TOKEN_HEADER, Guard, new_token, refusal
+from .session import MAX_PENDING_JOBS, Studio
 
 __all__ = ["create_app", "serve", "make_studio_server", "add_studio_command",
            "StudioUnavailableError", "STATIC_DIR", "DEFAULT_PORT"]
@@ -49,7 +60,8 @@ __all__ = ["create_app", "serve", "make_studio_server", "add_studio_command",
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 DEFAULT_PORT = 8050
 HOST = "127.0.0.1"
-MAX_UPLOAD_BYTES = 16 * 1024 * 1024
+#: Where the page receives the token (index.html carries this placeholder).
+_TOKEN_PLACEHOLDER = "__STABLEDS_TOKEN__"
 _log = logging.getLogger("stableds.app.studio")
 
 
@@ -68,13 +80,29 @@ def _flask() -> Any:
     return flask
 
 
-def create_app(studio: Studio | None = None) -> Any:
+def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
+               token: str | None = None, limits: Limits | None = None) -> Any:
     """The Flask application of the studio.
 
     Parameters
     ----------
     studio : Studio, optional
         The state to serve (a new one by default); ``app.config["STUDIO"]`` holds it.
+    port : int
+        The port the app is served on (``Host`` and ``Origin`` must name it);
+        :func:`make_studio_server` sets the bound one.
+    token : str, optional
+        The API token (default: a new random one); ``app.config["STUDIO_GUARD"]`` holds it
+        with the address (:class:`~stableds.app.studio.security.Guard`).
+    limits : Limits, optional
+        Size limits (default :class:`~stableds.app.studio.limits.Limits()`);
+        ``app.config["STUDIO_LIMITS"]``.
+
+    Returns
+    -------
+    flask.Flask
+        ``app.test_client()`` acts as the studio's own page (its ``Host``, ``Origin`` and
+        token); ``app.test_client(as_page=False)`` sends none of them.
 
     Raises
     ------
@@ -84,20 +112,43 @@ def create_app(studio: Studio | None = None) -> Any:
     flask = _flask()
     from werkzeug.exceptions import HTTPException
 
+    limits = limits if limits is not None else Limits()
     app = flask.Flask("stableds.app.studio", static_folder=str(STATIC_DIR),
                       static_url_path="/static")
-    app.config.update(MAX_CONTENT_LENGTH=MAX_UPLOAD_BYTES, SEND_FILE_MAX_AGE_DEFAULT=0,
-                      STUDIO=studio if studio is not None else Studio())
+    app.config.update(MAX_CONTENT_LENGTH=limits.max_request_bytes, SEND_FILE_MAX_AGE_DEFAULT=0,
+                      STUDIO=studio if studio is not None else Studio(),
+                      STUDIO_GUARD=Guard(port=port, token=token or new_token()),
+                      STUDIO_LIMITS=limits)
     app.json.sort_keys = False
+    app.test_client_class = _page_client_class()
 
     def state() -> Studio:
         return app.config["STUDIO"]
 
     def body() -> Any:
-        data = flask.request.get_json(silent=True)
-        if data is None:
-            raise RequestError("the request body must be JSON (Content-Type: application/json).")
-        return data
+        request = flask.request
+        if request.mimetype != "application/json":
+            raise RequestError(f"the request body must be JSON (Content-Type: application/json); "
+                               f"got {_payloads.shown(request.mimetype or 'no Content-Type')}.")
+        return parse_json(request.get_data(cache=False), app.config["STUDIO_LIMITS"])
+
+    @app.before_request
+    def _guard() -> Any:
+        request = flask.request
+        why = refusal(app.config["STUDIO_GUARD"], method=request.method, path=request.path,
+                      headers=request.headers, cookies=request.cookies)
+        if why is not None:
+            _log.warning("studio refused %s %s: %s", request.method, request.path, why)
+            return error(why, 403)
+        return None
+
+    @app.after_request
+    def _headers(response: Any) -> Any:
+        response.headers.setdefault("X-Content-Type-Options", "nosniff")
+        response.headers.setdefault("X-Frame-Options", "DENY")
+        response.headers.setdefault("Content-Security-Policy", "frame-ancestors 'none'")
+        response.headers.setdefault("Referrer-Policy", "same-origin")
+        return response
 
     def error(message: str, status: int) -> Any:
         return flask.jsonify({"error": message}), status
@@ -110,9 +161,17 @@ def create_app(studio: Studio | None = None) -> Any:
     def _bad_request(exc: RequestError) -> Any:
         return error(str(exc), 400)
 
+    @app.errorhandler(TooLargeError)
+    def _too_large(exc: TooLargeError) -> Any:
+        return error(str(exc), 413)
+
     @app.errorhandler(UnknownIdError)
     def _unknown(exc: UnknownIdError) -> Any:
         return error(str(exc), 404)
+
+    @app.errorhandler(ConflictError)
+    def _conflict(exc: ConflictError) -> Any:
+        return error(str(exc), 409)
 
     @app.errorhandler(BusyError)
     def _busy(exc: BusyError) -> Any:
@@ -128,6 +187,10 @@ def create_app(studio: Studio | None = None) -> Any:
 
     @app.errorhandler(HTTPException)
     def _http(exc: HTTPException) -> Any:
+        if exc.code == 413:
+            return error(f"the request is larger than the studio accepts "
+                         f"({app.config['STUDIO_LIMITS'].max_request_bytes / MIB:g} MiB; "
+                         "stableds studio --max-request-mb changes it).", 413)
         return error(f"{exc.name}: {exc.description}", exc.code or 500)
 
     @app.errorhandler(Exception)
@@ -135,9 +198,17 @@ def create_app(studio: Studio | None = None) -> Any:
         _log.exception("studio request %s failed", flask.request.path)
         return error(f"internal error ({type(exc).__name__}); see the server log.", 500)
 
+    page = (STATIC_DIR / "index.html").read_text(encoding="utf-8")
+
     @app.get("/")
     def index() -> Any:
-        return flask.send_from_directory(STATIC_DIR, "index.html")
+        guard = app.config["STUDIO_GUARD"]
+        response = flask.Response(page.replace(_TOKEN_PLACEHOLDER, guard.token),
+                                  mimetype="text/html")
+        response.headers["Cache-Control"] = "no-store"
+        response.set_cookie(guard.cookie, guard.token, httponly=True, samesite="Strict",
+                            path="/api/")
+        return response
 
     @app.get("/api/methods")
     def methods() -> Any:
@@ -156,10 +227,14 @@ def create_app(studio: Studio | None = None) -> Any:
 
     @app.post("/api/upload")
     def upload() -> Any:
+        if flask.request.mimetype != "multipart/form-data":
+            raise RequestError("upload the file as multipart/form-data in the form field 'file'.")
         file = flask.request.files.get("file")
         if file is None:
             raise RequestError("upload a file in the form field 'file'.")
-        return flask.jsonify(_datasets.load_upload(file.filename or "upload.csv", file.read()))
+        name, content = file.filename or "upload.csv", file.read()
+        check_upload(name, content, app.config["STUDIO_LIMITS"])
+        return flask.jsonify(_datasets.load_upload(name, content))
 
     @app.post("/api/fit")
     def fit() -> Any:
@@ -173,6 +248,10 @@ def create_app(studio: Studio | None = None) -> Any:
         if snap["state"] == "failed":
             return flask.jsonify(snap), found.error_status or 500
         return flask.jsonify(snap)
+
+    @app.delete("/api/job/<job_id>")
+    def cancel_job(job_id: str) -> Any:
+        return flask.jsonify(state().cancel(job_id).snapshot())
 
     @app.post("/api/rollout")
     def rollout() -> Any:
@@ -205,8 +284,8 @@ def create_app(studio: Studio | None = None) -> Any:
     return app
 
 
-def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None
-                       ) -> tuple[Any, str]:
+def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None,
+                       limits: Limits | None = None) -> tuple[Any, str]:
     """A threaded WSGI server for the studio on 127.0.0.1, listening but not yet serving.
 
     Call ``server.serve_forever()`` to serve (``server.shutdown()`` from another thread stops
@@ -217,6 +296,8 @@ def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None
     port : int
         TCP port; 0 picks a free one.
     studio : Studio, optional
+    limits : Limits, optional
+        Size limits (:class:`~stableds.app.studio.limits.Limits`).
 
     Returns
     -------
@@ -235,7 +316,7 @@ def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None
     """
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise ValueError(f"--port must be an integer from 0 to 65535; got {port!r}.")
-    app = create_app(studio)
+    app = create_app(studio, port=port, limits=limits)
     from werkzeug.serving import make_server
 
     _check_port_free(port)
@@ -243,6 +324,8 @@ def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None
         server = make_server(HOST, port, app, threaded=True)
     except (OSError, SystemExit) as exc:  # werkzeug exits (and prints) when the port is taken
         raise _port_error(port, exc) from None
+    guard = app.config["STUDIO_GUARD"]
+    app.config["STUDIO_GUARD"] = Guard(port=server.server_port, token=guard.token, host=HOST)
     return server, f"http://{HOST}:{server.server_port}/"
 
 
@@ -267,7 +350,8 @@ def _check_port_free(port: int) -> None:
 
 
 def serve(*, port: int = DEFAULT_PORT, report: Callable[[str], Any],
-          open_browser: bool = False, quiet: bool = True) -> None:
+          open_browser: bool = False, quiet: bool = True, limits: Limits | None = None,
+          max_pending: int = MAX_PENDING_JOBS) -> None:
     """Serve the studio on ``http://127.0.0.1:PORT/`` until interrupted (Ctrl-C).
 
     Parameters
@@ -280,13 +364,18 @@ def serve(*, port: int = DEFAULT_PORT, report: Callable[[str], Any],
         Also open the page in the default web browser.
     quiet : bool
         Do not log every request.
+    limits : Limits, optional
+        Size limits (:class:`~stableds.app.studio.limits.Limits`).
+    max_pending : int
+        Most fits queued or running at once (more get HTTP 429).
 
     Raises
     ------
     ValueError, OSError, StudioUnavailableError
         See :func:`make_studio_server`.
     """
-    server, url = make_studio_server(port)
+    server, url = make_studio_server(port, studio=Studio(max_pending=max_pending),
+                                     limits=limits)
     if quiet:
         logging.getLogger("werkzeug").setLevel(logging.WARNING)
     report(f"stableds studio: open {url} in a web browser (Ctrl-C to stop)")
@@ -322,6 +411,52 @@ def add_studio_command(subparsers: Any, *, report: Callable[[str], Any]) -> argp
                    help=f"TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0 = any free port)")
     p.add_argument("--open", action="store_true", dest="open_browser",
                    help="also open the page in the default web browser")
+    defaults = Limits()
+    p.add_argument("--max-request-mb", type=int, default=defaults.max_request_bytes // MIB,
+                   metavar="MB", help="largest request body or upload as sent, in MiB "
+                   f"(default {defaults.max_request_bytes // MIB})")
+    p.add_argument("--max-inflated-mb", type=int, default=defaults.max_inflated_bytes // MIB,
+                   metavar="MB", help="largest inflated content of an .npz/.npy upload, in "
+                   f"MiB (default {defaults.max_inflated_bytes // MIB})")
+    p.add_argument("--max-jobs", type=int, default=MAX_PENDING_JOBS, metavar="N",
+                   help=f"most fits queued or running at once (default {MAX_PENDING_JOBS}; "
+                   "more are refused with HTTP 429)")
     p.set_defaults(func=lambda args: serve(port=args.port, report=report,
-                                           open_browser=args.open_browser))
+                                           open_browser=args.open_browser,
+                                           limits=_limits_from_flags(args),
+                                           max_pending=_positive(args.max_jobs, "--max-jobs")))
     return p
+
+
+def _positive(value: int, flag: str) -> int:
+    if value < 1:
+        raise ValueError(f"{flag} must be a positive integer; got {value}.")
+    return value
+
+
+def _limits_from_flags(args: argparse.Namespace) -> Limits:
+    return Limits(
+        max_request_bytes=_positive(args.max_request_mb, "--max-request-mb") * MIB,
+        max_inflated_bytes=_positive(args.max_inflated_mb, "--max-inflated-mb") * MIB)
+
+
+def _page_client_class() -> type:
+    """Flask's test client acting as the studio's own page: it sends the app's ``Host``,
+    ``Origin`` and token unless built with ``as_page=False`` (tests of refused requests)."""
+    from flask.testing import FlaskClient
+
+    class PageClient(FlaskClient):
+        def __init__(self, *args: Any, as_page: bool = True, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.as_page = as_page
+
+        def open(self, *args: Any, **kwargs: Any) -> Any:
+            if self.as_page and not (len(args) == 1 and not isinstance(args[0], str)):
+                guard = self.application.config["STUDIO_GUARD"]
+                kwargs.setdefault("base_url", guard.origin + "/")
+                headers = {"Origin": guard.origin, TOKEN_HEADER: guard.token}
+                headers.update(kwargs.get("headers") or {})
+                kwargs["headers"] = headers
+            return super().open(*args, **kwargs)
+
+    return PageClient

@@ -15,25 +15,34 @@ translate HTTP to its methods.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import threading
 import time
 import uuid
 import warnings
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
-from ..._validation import as_float_array
 from ...demos import Demonstrations
 from ...ds.base import DynamicalSystem
 from ...exceptions import SolverError
-from .errors import RequestError
+from .errors import ConflictError, RequestError, UnknownIdError
 from .fitting import fit_with_progress, single_threaded_blas
-from .jobs import Job, JobStore
+from .jobs import Job, JobCancelled, JobStore
 from .models import MAX_MODELS, FittedModel, ModelStore
-from .payloads import default_box, parse_box, parse_components, parse_demos, require
+from .payloads import (
+    default_box,
+    floats,
+    parse_box,
+    parse_components,
+    parse_demos,
+    require,
+    shown,
+)
 from .views import (
     field_on_grid,
     is_lpvds,
@@ -46,8 +55,9 @@ from .views import (
 
 __all__ = ["Studio", "MAX_PENDING_JOBS"]
 
-#: Most fits queued or running at once (more are refused with HTTP 429, not queued).
-MAX_PENDING_JOBS = 64
+#: Most fits queued or running at once (more are refused with HTTP 429, not queued). One
+#: worker fits them in turn; a studio fit takes about 0.1-10 s, so 8 is a minute or so of work.
+MAX_PENDING_JOBS = 8
 
 
 class Studio:
@@ -62,7 +72,8 @@ class Studio:
         Fitted models kept in memory; the oldest is forgotten first. The last
         ``4 * max_models`` finished jobs are kept too; queued and running jobs always are.
     max_pending : int
-        Most fits queued or running at once.
+        Most fits queued or running at once (:data:`MAX_PENDING_JOBS`; a cancelled fit counts
+        until the worker has let go of it, see :mod:`stableds.app.studio.jobs`).
     """
 
     def __init__(self, *, workers: int = 1, max_models: int = MAX_MODELS,
@@ -70,9 +81,14 @@ class Studio:
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="studio-fit")
         self._jobs = JobStore(max_finished=4 * max_models, max_pending=max_pending)
         self._models = ModelStore(max_models=max_models)
+        self._futures: dict[str, Future[None]] = {}
+        self._futures_lock = threading.Lock()
 
     def close(self) -> None:
-        """Stop accepting fits and wait for the running one."""
+        """Stop accepting fits, cancel the queued and running ones and wait for the worker."""
+        for job_id in list(self._futures):
+            with contextlib.suppress(ConflictError, UnknownIdError):
+                self.cancel(job_id)
         self._executor.shutdown(wait=True, cancel_futures=True)
 
     # -- fitting -------------------------------------------------------------------------------
@@ -99,14 +115,40 @@ class Studio:
         k = parse_components(payload.get("k"))
         seed = payload.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int):
-            raise RequestError(f"'seed' must be an integer; got {seed!r}.")
+            raise RequestError(f"'seed' must be an integer; got {shown(seed)}.")
         demos = parse_demos(payload)
         box = parse_box(payload["box"]) if payload.get("box") is not None \
             else default_box(demos)
         model = make_model(method, n_components=k, random_state=seed)
         job = Job(id=uuid.uuid4().hex[:12], method=method)
         self._jobs.add(job)
-        self._executor.submit(self._run_fit, job, method, model, demos, box)
+        with self._futures_lock:
+            self._futures[job.id] = self._executor.submit(self._run_fit, job, method, model,
+                                                          demos, box)
+        return job
+
+    def cancel(self, job_id: str) -> Job:
+        """Cancel a queued or running fit (``DELETE /api/job/<id>``).
+
+        The job reads ``"cancelled"`` at once; a queued fit never starts, a running one stops
+        at the worker's next checkpoint (see :mod:`stableds.app.studio.jobs`) and keeps
+        nothing it computed.
+
+        Raises
+        ------
+        UnknownIdError
+            Unknown id.
+        ConflictError
+            The job has ended already (done, failed or cancelled).
+        """
+        job = self._jobs.get(job_id)
+        if not job.cancel():
+            raise ConflictError(f"fit job {shown(job_id)} has ended already ({job.state}); "
+                                "there is nothing to cancel.")
+        with self._futures_lock:
+            future = self._futures.pop(job_id, None)
+        if future is not None and future.cancel():  # it had not started: it never will
+            self._jobs.prune()
         return job
 
     def job(self, job_id: str) -> Job:
@@ -121,19 +163,25 @@ class Studio:
 
     def _run_fit(self, job: Job, method: str, model: DynamicalSystem, demos: Demonstrations,
                  box: tuple[np.ndarray, np.ndarray]) -> None:
-        job.update(state="fitting", started=time.perf_counter())
+        job.set_busy(True)
         try:
+            job.raise_if_cancelled()
+            job.update(state="fitting", started=time.perf_counter())
             with single_threaded_blas(), warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 t0 = time.perf_counter()
                 fit_with_progress(model, demos, job)
                 fit_time = time.perf_counter() - t0
+                job.raise_if_cancelled()
                 entry = self._models.add(method, model, demos, rollout_settings(demos))
                 result = result_payload(entry, fit_time, box)
                 result["warnings"] = sorted({str(w.message) for w in caught})
                 job.update(state="evaluating", fit_time=fit_time, result=result)
+                job.raise_if_cancelled()
                 metrics = metrics_payload(entry)
             job.update(state="done", result={**result, "metrics": metrics})
+        except JobCancelled:
+            pass  # the job says "cancelled" since cancel(); nothing more to record
         except (ValueError, SolverError) as exc:
             job.update(state="failed", error=f"the fit failed: {exc}", error_status=422)
         except Exception as exc:  # noqa: BLE001 - any other failure is reported, not raised
@@ -142,6 +190,9 @@ class Studio:
                        error=f"internal error while fitting ({type(exc).__name__}); see the "
                              "server log.")
         finally:
+            job.set_busy(False)
+            with self._futures_lock:
+                self._futures.pop(job.id, None)
             self._jobs.prune()
 
     def model(self, model_id: str) -> FittedModel:
@@ -181,11 +232,11 @@ class Studio:
         from ...rollout import MovingTarget, rollout
 
         entry = self.model(require(payload, "model", str, "a model id"))
-        start = as_float_array(require(payload, "start", list, "[x, y]"), "start", ndim=1)
+        start = floats(require(payload, "start", list, "[x, y]"), "start", ndim=1)
         offset = payload.get("target_offset")
         perturbations = []
         if offset is not None:
-            delta = as_float_array(offset, "target_offset", ndim=1)
+            delta = floats(offset, "target_offset", ndim=1)
             if np.any(delta != 0):
                 perturbations.append(MovingTarget(start=0.0, duration=0.0, offset=delta))
         settings = dict(entry.rollout)
@@ -194,7 +245,7 @@ class Studio:
             if isinstance(duration, bool) or not isinstance(duration, (int, float)) \
                     or not 0 < duration < math.inf:
                 raise RequestError(f"'duration' must be a positive number of seconds; got "
-                                   f"{duration!r}.")
+                                   f"{shown(duration)}.")
             steps = math.ceil(duration / settings["dt"])
             settings["max_steps"] = max(1, min(int(settings["max_steps"]), steps))
         res = rollout(entry.model, start, method="rk4", perturbations=perturbations, **settings)

@@ -1,8 +1,14 @@
-/* The studio server's HTTP API (routes in stableds/studio/server.py). */
+/* The studio server's HTTP API (routes in stableds/app/studio/server.py).
+ *
+ * Every request carries this launch's token, which the server put into the page
+ * (<meta name="stableds-token">); the server refuses API requests without it. */
 
-async function request(path, options) {
+const TOKEN = document.querySelector('meta[name="stableds-token"]').content;
+
+async function request(path, options = {}) {
+  const headers = { ...(options.headers || {}), "X-Stableds-Token": TOKEN };
   try {
-    return await fetch(path, options);
+    return await fetch(path, { ...options, headers });
   } catch (err) {
     throw new Error("cannot reach the studio server — is 'stableds studio' still running?");
   }
