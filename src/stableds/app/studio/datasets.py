@@ -26,7 +26,8 @@ def load_dataset(spec: Any) -> dict[str, Any]:
     """
     from ...data import load_data
 
-    if not isinstance(spec, str) or spec.partition(":")[0].lower() not in ("builtin", "lasa"):
+    if not isinstance(spec, str) or spec.partition(":")[0].lower() not in ("builtin", "lasa") \
+            or len(spec) > 200:
         raise RequestError(f"dataset must be 'builtin:NAME' or 'lasa:NAME'; got {shown(spec)}.")
     demos = load_data(spec)
     if not isinstance(demos, Demonstrations):

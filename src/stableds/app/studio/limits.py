@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import zipfile
 from dataclasses import dataclass, fields
 from io import BytesIO
@@ -91,6 +92,8 @@ def parse_json(data: bytes, limits: Limits) -> Any:
         raise _too_deep(limits) from None
     except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, int digits limit
         reason = str(exc).splitlines()[0][:200]
+        if "integer string conversion" in reason:
+            reason = f"an integer has more than {sys.get_int_max_str_digits()} digits"
         raise RequestError(f"the request body is not valid JSON ({reason}).") from None
     depth, todo = 0, [(value, 1)]
     while todo:

@@ -151,7 +151,7 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
         return response
 
     def error(message: str, status: int) -> Any:
-        return flask.jsonify({"error": message}), status
+        return flask.jsonify({"error": " ".join(message.splitlines())}), status
 
     def attachment(text: str, mimetype: str, filename: str) -> Any:
         return flask.Response(text, mimetype=mimetype,
@@ -278,7 +278,9 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
 
     @app.post("/api/demos.csv")
     def demos_csv() -> Any:
-        demos = _payloads.parse_demos({**body(), "smooth": False})
+        data = body()
+        _payloads.require(data, "demos", list, "a list of demonstrations")
+        demos = _payloads.parse_demos({**data, "smooth": False})
         return attachment(_payloads.demos_csv(demos), "text/csv", "demos.csv")
 
     return app
