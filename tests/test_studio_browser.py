@@ -7,6 +7,7 @@ Needs Playwright for Python (``pip install playwright``; its wheel ships the dri
 
 from __future__ import annotations
 
+import http.server
 import math
 import os
 import threading
@@ -29,15 +30,20 @@ pytestmark = pytest.mark.skipif(not CHROMIUM.is_file(),
 
 
 @pytest.fixture(scope="module")
-def server_url():
+def studio_server():
     server, url = make_studio_server(0)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    yield url
+    yield server, url
     server.shutdown()
     thread.join(timeout=10)
     server.server_close()
     server.app.config["STUDIO"].close()
+
+
+@pytest.fixture(scope="module")
+def server_url(studio_server):
+    return studio_server[1]
 
 
 @pytest.fixture(scope="module")
@@ -210,3 +216,125 @@ def test_dragging_the_target_while_the_robot_moves_asks_the_server(page):
     moved = [a + d for a, d in zip(attractor, offset, strict=True)]
     assert math.dist(final["target"], moved) < 1e-9
     assert final["status"] == "converged" and math.dist(final["end"], moved) < 1.0
+
+
+# -- issue 19: another web page cannot drive the studio ----------------------------------------
+FOREIGN_PAGE = """<!DOCTYPE html><html><head><meta charset="utf-8"><title>elsewhere</title></head>
+<body>
+<form id="form" method="post" enctype="multipart/form-data" action="STUDIO/api/upload"
+      target="sink"><input type="file" name="file" id="file"></form>
+<iframe name="sink"></iframe>
+<script>
+const fit = JSON.stringify({demos: [{points: [[0, 0], [1, 1], [2, 2], [3, 3]]}],
+                            method: "gmr", k: 1});
+window.tryFetch = async () => {
+  const out = {};
+  try {   // a JSON POST: the browser asks first (CORS preflight), which the studio refuses
+    const r = await fetch("STUDIO/api/fit", {method: "POST", body: fit,
+                                              headers: {"Content-Type": "application/json"}});
+    out.json = r.status;
+  } catch (err) { out.json = "blocked"; }
+  try {   // a simple POST (text/plain, no preflight): sent, refused by the studio
+    const r = await fetch("STUDIO/api/fit", {method: "POST", mode: "no-cors", body: fit,
+                                              headers: {"Content-Type": "text/plain"}});
+    out.simple = r.type;
+  } catch (err) { out.simple = "blocked"; }
+  return out;
+};
+</script></body></html>"""
+
+
+@pytest.fixture(scope="module")
+def foreign_url(server_url):
+    """A page served from another port of 127.0.0.1 (another origin, same site)."""
+    html = FOREIGN_PAGE.replace("STUDIO/", server_url).encode()
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - the http.server API
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html; charset=utf-8")
+            self.send_header("Content-Length", str(len(html)))
+            self.end_headers()
+            self.wfile.write(html)
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_port}/"
+    server.shutdown()
+    thread.join(timeout=10)
+    server.server_close()
+
+
+def test_a_page_on_another_port_cannot_drive_the_studio(browser, studio_server, foreign_url,
+                                                        tmp_path, monkeypatch, caplog):
+    server, url = studio_server
+    studio = server.app.config["STUDIO"]
+    from stableds.app.studio import datasets as studio_datasets
+
+    uploads = []
+    monkeypatch.setattr(studio_datasets, "load_upload", lambda *a: uploads.append(a) or {})
+    jobs_before = len(studio._jobs)
+    context = browser.new_context()
+    own = context.new_page()
+    own.goto(url)                         # the user has the studio open: its cookie is set
+    own.wait_for_selector("body[data-ready=true]")
+    assert any(c["name"].startswith("stableds_studio_") for c in context.cookies())
+    seen = []
+    foreign = context.new_page()
+    foreign.on("response", lambda r: seen.append((r.request.method, r.url, r.status))
+               if r.url.startswith(url) else None)
+    foreign.goto(foreign_url)
+    result = foreign.evaluate("window.tryFetch()")
+    assert result == {"json": "blocked", "simple": "opaque"}, result
+    data = tmp_path / "d.csv"
+    data.write_text("demo,x,y\n0,1,2\n0,2,3\n0,3,4\n")
+    foreign.set_input_files("#file", str(data))
+    with foreign.expect_response(lambda r: r.url.endswith("/api/upload")) as answer:
+        foreign.evaluate("document.getElementById('form').submit()")
+    assert answer.value.status == 403   # (the 403 is not shown: the studio forbids framing)
+    refusals = [r.getMessage() for r in caplog.records if r.name == "stableds.app.studio"]
+    why = f"refused: a request from '{foreign_url.rstrip('/')}' (another web page)"
+    for request in ("OPTIONS /api/fit", "POST /api/fit", "POST /api/upload"):
+        assert any(m.startswith(f"studio refused {request}: {why}") for m in refusals), refusals
+    assert ("POST", f"{url}api/fit", 403) in seen, seen
+    assert all(status == 403 for _, _, status in seen), seen
+    assert len(studio._jobs) == jobs_before and uploads == []   # nothing was processed
+    context.close()
+
+
+def test_dns_rebinding_is_refused_in_the_browser(browser, studio_server):
+    """A hostile name resolving to 127.0.0.1 (here by a host-resolver rule) gets a 403, the
+    page included."""
+    server, url = studio_server
+    port = server.server_port
+    other = browser.browser_type.launch(executable_path=str(CHROMIUM), args=[
+        *ARGS, "--host-resolver-rules=MAP rebind.test 127.0.0.1"])
+    try:
+        pg = other.new_page()
+        resp = pg.goto(f"http://rebind.test:{port}/")
+        assert resp.status == 403
+        assert "DNS rebinding" in pg.inner_text("body")
+    finally:
+        other.close()
+
+
+def test_own_page_downloads_the_model_with_its_cookie(page, tmp_path):
+    """The download links are plain navigations (no header): the page's SameSite=Strict
+    cookie carries the token."""
+    from stableds.io import model_from_json
+
+    pg = page
+    pg.select_option("#dataset", "builtin:sshape2d")
+    pg.click("#load")
+    pg.wait_for_function("window.studio.demos.length === 6")
+    fit_on_page(pg, "gmr", k="2")
+    with pg.expect_download() as download:
+        pg.click("#download-json")
+    path = tmp_path / "model.json"
+    download.value.save_as(path)
+    model = model_from_json(path.read_text())
+    assert type(model).__name__ == "GMRDS"
