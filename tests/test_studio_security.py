@@ -272,6 +272,32 @@ def test_archive_members_are_counted():
     check_upload("m.npz", many.getvalue(), Limits(max_archive_members=5))
 
 
+def mat_file(arrays: dict, compress: bool) -> bytes:
+    from scipy.io import savemat
+
+    out = io.BytesIO()
+    savemat(out, arrays, do_compression=compress)
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_mat_uploads_are_limited_too(page, compress):
+    """MATLAB v5 files: compressed variables are inflated only up to the limit."""
+    demos = np.empty((1, 2), dtype=object)
+    for i in range(2):
+        demos[0, i] = np.vstack([10 - 10 * T + i, 5 - 5 * T, -10 * np.ones_like(T),
+                                 -5 * np.ones_like(T)])
+    small = mat_file({"data": demos, "dt": 0.1}, compress)
+    resp = upload(page, small, "physgmm.mat")
+    assert resp.status_code == 200 and len(resp.json["demos"]) == 2, resp.json
+    with pytest.raises(ValueError, match="physgmm.mat: its variables inflate to "):
+        check_upload("physgmm.mat", small, Limits(max_inflated_bytes=len(small) // 2))
+    big = mat_file({"data": np.zeros((2000, 1100))}, compress)   # 16.8 MiB inflated
+    message = "inflate to more than 16.0 MiB" if compress else "inflate to 16.8 MiB"
+    with pytest.raises(ValueError, match=message):
+        check_upload("big.mat", big, Limits(max_inflated_bytes=16 * MIB))
+
+
 def test_ordinary_npz_upload_still_works(page):
     out = io.BytesIO()
     np.savez_compressed(out, positions=np.stack([np.column_stack([10 - 10 * T, 5 - 5 * T])] * 2),
@@ -577,3 +603,15 @@ def test_command_line_limits():
     assert out.returncode == 2, out.stderr
     assert out.stderr.strip().splitlines() == [
         "stableds: error: --max-jobs must be a positive integer; got 0."]
+
+
+def test_readme_states_the_real_limits():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    studio = " ".join(text.split("`stableds studio` serves", 1)[1].split("\n\n", 1)[0].split())
+    defaults = Limits()
+    assert f"limited to {defaults.max_request_bytes // MIB} MiB (`--max-request-mb`)" in studio
+    assert f"upload to {defaults.max_inflated_bytes // MIB} MiB (`--max-inflated-mb`" in studio
+    assert f"At most {studio_session.MAX_PENDING_JOBS} fits are queued" in studio
+    assert "DELETE /api/job/<id>" in studio and "HTTP 403" in studio and "HTTP 413" in studio

@@ -7,7 +7,8 @@ is imported only when the server is built; ``pip install 'stableds[studio]'`` in
 >>> app = create_app()                        # a Flask app; app.test_client() for tests
 """
 
-from .errors import BusyError, RequestError, UnknownIdError
+from .errors import BusyError, ConflictError, RequestError, TooLargeError, UnknownIdError
+from .limits import Limits
 from .server import (
     DEFAULT_PORT,
     StudioUnavailableError,
@@ -27,6 +28,9 @@ __all__ = [
     "RequestError",
     "UnknownIdError",
     "BusyError",
+    "ConflictError",
+    "TooLargeError",
+    "Limits",
     "StudioUnavailableError",
     "DEFAULT_PORT",
 ]

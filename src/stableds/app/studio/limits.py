@@ -5,9 +5,10 @@ read (HTTP 413, Flask's ``MAX_CONTENT_LENGTH``). An upload is then checked by
 :func:`check_upload` *before* any of it is inflated: an ``.npz`` (zip) archive by its
 directory (the inflated size every member declares, and the number of members) and by the
 header of every ``.npy`` member (the bytes its declared shape and dtype need, which NumPy
-would allocate), a bare ``.npy`` by its header. JSON bodies are parsed by :func:`parse_json`,
-which refuses non-standard constants (``NaN``, ``Infinity``) and nesting deeper than
-:attr:`Limits.max_json_depth`.
+would allocate), a bare ``.npy`` by its header, a MATLAB v5 ``.mat`` file by inflating its
+compressed variables only up to the limit (their inflated size is stored nowhere). JSON
+bodies are parsed by :func:`parse_json`, which refuses non-standard constants (``NaN``,
+``Infinity``) and nesting deeper than :attr:`Limits.max_json_depth`.
 
 These checks are the studio's own, written in the style of the reader stack
 (:mod:`stableds.data.loaders`); the loaders do not cap sizes themselves yet.
@@ -19,6 +20,7 @@ import json
 import math
 import sys
 import zipfile
+import zlib
 from dataclasses import dataclass, fields
 from io import BytesIO
 from typing import Any
@@ -32,6 +34,8 @@ __all__ = ["Limits", "parse_json", "check_upload", "MIB"]
 MIB = 1024 * 1024
 _ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
 _NPY_MAGIC = b"\x93NUMPY"
+_MAT5_MAGIC = b"MATLAB 5.0 MAT-file"
+_MAT_COMPRESSED = 15  # miCOMPRESSED: a zlib stream holding one variable
 
 
 @dataclass(frozen=True)
@@ -45,8 +49,8 @@ class Limits:
         ``--max-request-mb``].
     max_inflated_bytes : int
         Largest inflated content of an upload: the sum of the sizes the members of an
-        ``.npz`` archive declare, and the bytes the arrays declared in ``.npy`` headers need
-        [64 MiB; ``--max-inflated-mb``].
+        ``.npz`` archive declare, the bytes the arrays declared in ``.npy`` headers need, the
+        inflated variables of a ``.mat`` file [64 MiB; ``--max-inflated-mb``].
     max_archive_members : int
         Most members of an ``.npz`` archive [1024].
     max_json_depth : int
@@ -138,6 +142,33 @@ def check_upload(filename: str, content: bytes, limits: Limits) -> None:
         _check_archive(label, content, limits)
     elif content.startswith(_NPY_MAGIC):
         _check_inflated(label, "its array", _npy_bytes(BytesIO(content)) or 0, limits)
+    elif content.startswith(_MAT5_MAGIC):
+        _check_mat(label, content, limits)
+
+
+def _check_mat(label: str, content: bytes, limits: Limits) -> None:
+    """Walk the variables of a MATLAB v5 file, inflating compressed ones up to the limit."""
+    order = "<" if content[126:128] == b"IM" else ">"
+    offset, total = 128, 0
+    while offset + 8 <= len(content):
+        mdtype, n_bytes = np.frombuffer(content, dtype=f"{order}u4", count=2, offset=offset)
+        start, end = offset + 8, offset + 8 + int(n_bytes)
+        if int(mdtype) == _MAT_COMPRESSED:
+            stream = zlib.decompressobj()
+            data = content[start:end]
+            while data and not stream.eof:
+                try:
+                    total += len(stream.decompress(data, 64 * 1024))
+                except zlib.error:
+                    return  # corrupt: the reader reports it
+                data = stream.unconsumed_tail
+                if total > limits.max_inflated_bytes:  # stop inflating here
+                    _check_inflated(label, "its variables", total, limits, more=True)
+            offset = end
+        else:
+            total += int(n_bytes)
+            offset = start + -(-int(n_bytes) // 8) * 8  # uncompressed data is 8-byte padded
+        _check_inflated(label, "its variables", total, limits)
 
 
 def _check_archive(label: str, content: bytes, limits: Limits) -> None:
@@ -180,8 +211,10 @@ def _npy_bytes(fh: Any) -> int | None:
     return math.prod(int(n) for n in shape) * dtype.itemsize
 
 
-def _check_inflated(label: str, what: str, n_bytes: int, limits: Limits) -> None:
+def _check_inflated(label: str, what: str, n_bytes: int, limits: Limits, *,
+                    more: bool = False) -> None:
     if n_bytes > limits.max_inflated_bytes:
-        raise TooLargeError(f"{label}: {what} inflate to {_size(n_bytes)}; the studio reads at "
+        size = f"more than {_size(limits.max_inflated_bytes)}" if more else _size(n_bytes)
+        raise TooLargeError(f"{label}: {what} inflate to {size}; the studio reads at "
                             f"most {_size(limits.max_inflated_bytes)} of inflated data "
                             "(stableds studio --max-inflated-mb changes it).")
