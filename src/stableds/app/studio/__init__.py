@@ -2,9 +2,13 @@
 
 A small local web application (Flask, bound to 127.0.0.1) over the library's public API. Flask
 is imported only when the server is built; ``pip install 'stableds[studio]'`` installs it.
+Only the studio's own page can drive it (:mod:`~stableds.app.studio.security`: ``Host``,
+``Origin`` and a per-launch token); request and upload sizes are limited
+(:class:`~stableds.app.studio.limits.Limits`); fits are queued (at most
+:data:`~stableds.app.studio.session.MAX_PENDING_JOBS`) and can be cancelled.
 
 >>> from stableds.app.studio import create_app   # doctest: +SKIP
->>> app = create_app()                        # a Flask app; app.test_client() for tests
+>>> app = create_app()                        # a Flask app; app.test_client() acts as its page
 """
 
 from .errors import BusyError, ConflictError, RequestError, TooLargeError, UnknownIdError
