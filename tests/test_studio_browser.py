@@ -338,3 +338,25 @@ def test_own_page_downloads_the_model_with_its_cookie(page, tmp_path):
     download.value.save_as(path)
     model = model_from_json(path.read_text())
     assert type(model).__name__ == "GMRDS"
+
+
+def test_cancel_a_fit_from_the_page(page, studio_server):
+    """Cancel (DELETE /api/job/<id> from the page itself) stops a DAMM fit between sweeps;
+    the next fit then runs."""
+    pg = page
+    studio = studio_server[0].app.config["STUDIO"]
+    pg.select_option("#dataset", "builtin:sshape2d")
+    pg.click("#load")
+    pg.wait_for_function("window.studio.demos.length === 6")
+    pg.select_option("#method", "lpvds-damm-pqlf")
+    pg.click("#fit")
+    pg.wait_for_function("document.getElementById('progress-text').innerText"
+                         ".startsWith('clustering: sweep')", timeout=60_000)
+    pg.click("#cancel-fit")
+    pg.wait_for_function("window.studio.fitState === 'cancelled'", timeout=10_000)
+    assert pg.inner_text("#message") == ("Fit cancelled: the fit was cancelled (while "
+                                         "fitting).")
+    job = studio.job(pg.evaluate("window.studio.jobId"))
+    assert job.state == "cancelled"
+    fit_on_page(pg, "gmr", k="2")
+    assert job.progress["iteration"] < job.progress["n_iter"]

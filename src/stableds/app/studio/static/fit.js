@@ -1,5 +1,6 @@
 /* Fitting: POST /api/fit, then poll the job; the result is shown as soon as the model is
- * fitted (state "evaluating"), the metrics when they are in (state "done"). */
+ * fitted (state "evaluating"), the metrics when they are in (state "done"). Cancel sends
+ * DELETE /api/job/<id>; the job then reads "cancelled". */
 import { api, postJSON } from "./api.js";
 import { box } from "./canvas/view.js";
 import { demosBody } from "./demos.js";
@@ -23,6 +24,11 @@ async function poll(jobId) {
     if (job.state === "done") {
       S.fitState = "done";
       showMetrics(job.result.metrics);
+      return;
+    }
+    if (job.state === "cancelled") {
+      S.fitState = "cancelled";
+      say(`Fit cancelled: ${job.error}`);
       return;
     }
     await new Promise((r) => setTimeout(r, POLL_MS));
@@ -53,5 +59,14 @@ export async function fit() {
   } finally {
     $("fit").disabled = false;
     $("progress").hidden = true;
+  }
+}
+
+export async function cancelFit() {
+  if (!S.jobId || !["fitting", "evaluating"].includes(S.fitState)) return;
+  try {
+    await api(`/api/job/${S.jobId}`, { method: "DELETE" });
+  } catch (err) {
+    say(`Could not cancel: ${err.message}`);
   }
 }

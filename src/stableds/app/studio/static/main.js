@@ -16,7 +16,7 @@ import { api } from "./api.js";
 import { drawFrame } from "./canvas/draw.js";
 import { resize } from "./canvas/view.js";
 import { bindDemoControls } from "./demos.js";
-import { fit } from "./fit.js";
+import { cancelFit, fit } from "./fit.js";
 import { bindPointer } from "./input.js";
 import { advanceRobot } from "./robot.js";
 import { $, S } from "./state.js";
@@ -75,6 +75,7 @@ function bindControls() {
   window.addEventListener("resize", () => { S.bgDirty = true; });
   $("method").addEventListener("change", methodChanged);
   $("fit").addEventListener("click", fit);
+  $("cancel-fit").addEventListener("click", cancelFit);
 }
 
 async function init() {

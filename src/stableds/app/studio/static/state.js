@@ -30,7 +30,7 @@ export const S = {
   stroke: null,            // stroke being drawn: {points, stamps (ms)}
   methods: [],
   jobId: null,
-  fitState: "idle",        // idle | fitting | evaluating | done | failed
+  fitState: "idle",        // idle | fitting | evaluating | done | failed | cancelled
   result: null,            // last fit result
   field: null,             // {xs, ys, u, v, lyapunov}: the grid being drawn
   targetOffset: [0, 0],    // δ: the target (and the field) moved by the user
