@@ -125,9 +125,9 @@ def refusal(guard: Guard, *, method: str, path: str, headers: Mapping[str, str],
     if given is None and not state_changing:
         given = cookies.get(guard.cookie)
     if given is None:
-        where = "header" if state_changing else "header (or the page's cookie)"
-        return (f"refused: the request lacks the studio's token ({TOKEN_HEADER} {where}); "
-                f"use the page at {guard.origin}/, which sends it.")
+        where = "" if state_changing else ", or on a GET the page's cookie"
+        return (f"refused: the request lacks the studio's token (the {TOKEN_HEADER} header"
+                f"{where}); use the page at {guard.origin}/, which sends it.")
     if not hmac.compare_digest(given.encode("utf-8", "replace"), guard.token.encode()):
         return (f"refused: wrong studio token; this launch of the studio has a new one — "
                 f"reload the page at {guard.origin}/.")
