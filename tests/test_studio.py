@@ -228,7 +228,22 @@ def test_gmr_has_no_certificate_and_no_yaml(client, sshape):
     assert result["field"]["lyapunov"] is None and result["yaml"] is False
     yaml_resp = client.get(f"/api/model/{result['model']}.yaml")
     assert yaml_resp.status_code == 400
-    assert "for LPV-DS models; this one is a GMRDS" in yaml_resp.json["error"]
+    assert "for LPV-DS and SEDS models; this one is a GMRDS" in yaml_resp.json["error"]
+
+
+def test_seds_exports_lpvds_yaml(app, client, sshape, tmp_path):
+    # SEDS has the lpvDS form (A_k, b_k = -A_k x*): the page offers its YAML, which reloads exactly.
+    resp = client.post("/api/fit", json={**sshape, "method": "seds", "k": 2, "box": BOX})
+    done = wait_job(client, resp.json["job"]).json
+    assert done["state"] == "done", done
+    assert done["result"]["yaml"] is True
+    model = stored(app, done["result"]["model"]).model
+    yaml_resp = client.get(f"/api/model/{done['result']['model']}.yaml")
+    assert yaml_resp.status_code == 200
+    path = tmp_path / "seds.yaml"
+    path.write_bytes(yaml_resp.data)
+    X = np.array([[3.0, 20.0], [-15.0, 7.5], [-300.0, 400.0]])
+    assert np.allclose(load_lpvds_yaml(path).predict(X), model.predict(X), rtol=1e-9, atol=1e-12)
 
 
 def test_damm_reports_sweeps_and_saves(app, client, sshape):

@@ -45,7 +45,7 @@ from .payloads import (
 )
 from .views import (
     field_on_grid,
-    is_lpvds,
+    is_exportable,
     lyapunov_matrix,
     metrics_payload,
     path_payload,
@@ -272,14 +272,14 @@ class Studio:
         Raises
         ------
         RequestError
-            The model is not an LPV-DS.
+            The model is neither an LPV-DS nor a SEDS model.
         """
         from ...formats import lpvds_yaml_text
 
         entry = self.model(model_id)
-        if not is_lpvds(entry.model):
-            raise RequestError(f"the lpvDS YAML export is for LPV-DS models; this one is a "
-                               f"{type(entry.model).__name__} ({entry.method}). Download the "
+        if not is_exportable(entry.model):
+            raise RequestError("the lpvDS YAML export is for LPV-DS and SEDS models; this one "
+                               f"is a {type(entry.model).__name__} ({entry.method}). Download the "
                                "JSON model instead.")
         return lpvds_yaml_text(entry.model, name=entry.demos.name or "stableds studio",
                                x0_all=entry.demos.starts, dt=entry.demos.dt)

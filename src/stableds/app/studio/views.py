@@ -18,7 +18,7 @@ from ...ds.base import DynamicalSystem
 from .models import FittedModel
 
 __all__ = ["field_on_grid", "gaussian_ellipses", "rollout_settings", "path_payload",
-           "clean_metrics", "lyapunov_matrix", "result_payload", "is_lpvds", "metrics_payload",
+           "clean_metrics", "lyapunov_matrix", "result_payload", "is_exportable", "metrics_payload",
            "GRID_POINTS"]
 
 #: Grid resolution of the field along the longer side of the box.
@@ -144,15 +144,16 @@ def result_payload(entry: FittedModel, fit_time: float,
         "field": field_on_grid(model, *box, lyapunov_P=P, with_lyapunov=with_v),
         "reproductions": [path_payload(t, p, s) for t, p, s in
                           zip(rep.times, rep.positions, rep.status, strict=True)],
-        "yaml": is_lpvds(model),
+        "yaml": is_exportable(model),
         "rollout": dict(entry.rollout),
     }
 
 
-def is_lpvds(model: DynamicalSystem) -> bool:
-    from ...ds.lpvds import LPVDS
+def is_exportable(model: DynamicalSystem) -> bool:
+    """Whether the lpvDS YAML export takes ``model`` (``formats.EXPORTABLE``: LPV-DS and SEDS)."""
+    from ...formats import EXPORTABLE
 
-    return isinstance(model, LPVDS)
+    return isinstance(model, EXPORTABLE)
 
 
 def metrics_payload(entry: FittedModel) -> dict[str, float | None]:
