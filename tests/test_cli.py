@@ -166,13 +166,15 @@ def test_export_lpvds_yaml_round_trip(gmr_model, tmp_path, capsys):
                  str(tmp_path / "g.yml"))
 
 
-def test_bnp_fit_logs_each_sweep_and_evaluate_reports_consistency(tmp_path, capsys,
-                                                                monkeypatch):
+def test_bnp_fit_shows_one_sampler_bar_and_evaluate_reports_consistency(tmp_path, capsys,
+                                                                      monkeypatch):
     monkeypatch.setenv("STABLEDS_PROGRESS", "1")
     model = tmp_path / "damm.json"
     code, _, err = run(capsys, "fit", "builtin:spiral2d", "--method", "lpvds-damm-pqlf", "-o",
                        str(model))
-    assert code == 0 and "DAMM sweep 1/" in err
+    # one updating tqdm bar (carriage returns), not a printed line per sweep
+    assert code == 0 and "DAMM sampler" in err and "DAMM sweep" not in err
+    assert len(err.splitlines()) <= 4 and err.count("\r") > 3
     monkeypatch.delenv("STABLEDS_PROGRESS")
     code, out, _ = run(capsys, "evaluate", str(model), "builtin:spiral2d", "--json")
     spread = json.loads(out)["direction_spread"]
@@ -298,3 +300,90 @@ def test_fit_prints_the_guaranteed_arrival_bound_and_rollouts_keep_it(tmp_path, 
     times = arrival_times(rollout(model, demos.starts, dt=0.01, max_steps=int(bound / 0.01) + 10,
                                   tol=tol / 10), tol)
     assert np.all(np.isfinite(times)) and times.max() <= bound * 1.01
+
+
+def _spread_csv(path):
+    """Three 2-D demos (no time column) that stop short of the origin in three directions:
+    their ends spread, so the attractor cannot be inferred from them."""
+    rows = ["demo,x,y"]
+    for m, ang in enumerate((0.3, 1.2, 2.4)):
+        s = np.linspace(0.0, 0.65, 30)[:, None]
+        start = 10.0 * np.array([np.cos(ang), np.sin(ang)])
+        bend = 3.0 * np.array([-np.sin(ang), np.cos(ang)])
+        p = start * (1 - s) ** 1.5 + bend * np.sin(np.pi * s) * (1 - s)
+        rows += [f"{m},{a!r},{b!r}" for a, b in p]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_set_changes_any_estimator_setting_and_names_the_valid_ones(tmp_path, capsys):
+    from stableds.io import load
+
+    out = tmp_path / "seds.json"
+    code, _, err = run(capsys, "fit", "builtin:sshape2d", "--subsample", "4", "-k", "2",
+                       "--set", "max_iter=5", "--set", "far_field=false", "--set",
+                       "margin=auto", "--set", "k_range=[1, 3]", "--no-progress",
+                       "-o", str(out))
+    assert code == 0
+    model = load(out)
+    assert (model.max_iter, model.far_field, model.margin) == (5, False, "auto")
+    assert list(model.k_range) == [1, 3] and model.n_iter_ <= 5
+    # the library's advice names the flag too
+    assert "increase max_iter (--set max_iter=N)" in err
+    expect_error(capsys, "--set nope=3: SEDS has no setting 'nope'; valid settings are "
+                 "far_field, k_range, margin, max_iter,", "fit", "builtin:sshape2d", "--set",
+                 "nope=3", "-o", str(tmp_path / "x.json"))
+    expect_error(capsys, "LPVDS has no setting 'max_iter'", "fit", "builtin:sshape2d",
+                 "--method", "lpvds-qlf", "--set", "max_iter=3", "-o", str(tmp_path / "x.json"))
+    expect_error(capsys, "--set must look like NAME=VALUE", "fit", "builtin:sshape2d", "--set",
+                 "max_iter", "-o", str(tmp_path / "x.json"))
+    expect_error(capsys, "max_iter must be an integer >= 1; got 'abc'", "fit",
+                 "builtin:sshape2d", "--set", "max_iter=abc", "-o", str(tmp_path / "x.json"))
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_attractor_flag_fits_demos_whose_ends_spread(tmp_path, capsys):
+    from stableds.io import load
+
+    data = _spread_csv(tmp_path / "spread.csv")
+    out = tmp_path / "m.json"
+    expect_error(capsys, "cannot infer the attractor", "fit", str(data), "--method", "gmr",
+                 "-o", str(out))
+    code, _, err = run(capsys, "fit", str(data), "--method", "gmr", "-k", "2", "-o", str(out))
+    assert "Pass --attractor X,Y[,Z...]" in err
+    code, _, _ = run(capsys, "fit", str(data), "--method", "gmr", "-k", "2", "--attractor",
+                     "-0.3,0.2", "-o", str(out))
+    assert code == 0
+    np.testing.assert_array_equal(load(out).attractor_, [-0.3, 0.2])
+    expect_error(capsys, "attractor must have shape (2,); got (3,)", "fit", str(data),
+                 "--attractor", "0,0,1", "-o", str(out), "--force")
+    expect_error(capsys, "--attractor must be comma-separated numbers", "fit", str(data),
+                 "--attractor", "a,b", "-o", str(out), "--force")
+
+
+def test_dt_flag_is_the_sampling_period_of_files_without_times(tmp_path, capsys):
+    from stableds.app.cli import _load_data
+
+    data = _spread_csv(tmp_path / "spread.csv")
+    slow, fast = _load_data(str(data), 1), _load_data(str(data), 1, dt=0.05)
+    assert slow.dt == 1.0 and fast.dt == pytest.approx(0.05)
+    np.testing.assert_allclose(fast.X_dot, 20.0 * slow.X_dot)
+    code, _, _ = run(capsys, "fit", str(data), "--method", "gmr", "-k", "2", "--attractor",
+                     "0,0", "--dt", "0.05", "-o", str(tmp_path / "m.json"))
+    assert code == 0
+    expect_error(capsys, "carries its own times. Drop --dt", "fit", "builtin:sshape2d",
+                 "--dt", "0.1", "-o", str(tmp_path / "x.json"))
+    expect_error(capsys, "--dt must be a positive number", "evaluate",
+                 str(tmp_path / "m.json"), str(data), "--dt", "-1")
+
+
+def test_progress_flags_override_the_terminal_default(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("STABLEDS_PROGRESS", "1")
+    args = ["fit", "builtin:sshape2d", "--subsample", "4", "-k", "2", "--set", "max_iter=30"]
+    code, _, err = run(capsys, *args, "--no-progress", "-o", str(tmp_path / "a.json"))
+    assert code == 0 and err == ""
+    monkeypatch.delenv("STABLEDS_PROGRESS")
+    code, _, err = run(capsys, *args, "--progress", "-o", str(tmp_path / "b.json"))
+    assert code == 0 and "fitting seds" in err and "SEDS K=2" in err and "it/s" in err
+    code, _, err = run(capsys, *args, "-o", str(tmp_path / "c.json"))  # stderr not a TTY
+    assert code == 0 and "SEDS K=2" not in err and "fitting" not in err

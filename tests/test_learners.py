@@ -20,8 +20,8 @@ from stableds.metrics import pose_errors
 
 DS_DIR = Path(stableds.__file__).parent / "ds"
 #: What stableds.ds may import from the package: the rows below it (and itself).
-BELOW_DS = ("_validation", "_version", "demos", "pose", "exceptions", "math", "mixture", "optim",
-            "ds")
+BELOW_DS = ("_validation", "_version", "_progress", "demos", "pose", "exceptions", "math",
+            "mixture", "optim", "ds")
 
 
 def _package_imports(source: str, module: str) -> list[tuple[int, str]]:

@@ -452,5 +452,5 @@ def test_pose_fit_errors(demos):
         PoseDS().fit(demos, attractor=np.ones(4))
     with pytest.raises(ValueError, match=r"angle_tol must be a finite number > 0"):
         PoseDS(angle_tol=-1.0).fit(demos)
-    with pytest.raises(DataError, match=r"X must be \(N, 7\) poses and X_dot \(N, 6\) twists"):
+    with pytest.raises(DataError, match=r"X must be \(N, 7\) poses and y \(N, 6\) twists"):
         PoseDS().fit(demos.X, demos.twists[:, :3], attractor=demos.attractor)

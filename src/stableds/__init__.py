@@ -1,6 +1,7 @@
 """stableds: learn provably stable dynamical-system motion policies from demonstrations."""
 
 from . import metrics
+from ._progress import Progress
 from ._version import __version__
 from .data import builtin_names, lasa_names, load_builtin, load_data, load_demos, load_lasa
 from .demos import Demonstrations
@@ -20,6 +21,7 @@ __all__ = [
     "QuaternionDS",
     "PoseDS",
     "PoseDemonstrations",
+    "Progress",
     "StabilityCertificate",
     "RolloutResult",
     "RolloutStatus",

@@ -55,6 +55,10 @@ class Demonstrations:
     attractor : ndarray, shape (d,)
     name : str
         A label used in reports and figures.
+    attractor_given : bool
+        True when the attractor was given (to :meth:`from_arrays`, :meth:`with_attractor`, or
+        by the file), False when it is the mean of the demos' last points. Models fit to a
+        given attractor as is; an inferred one is refused when the last points spread.
     """
 
     positions: tuple[np.ndarray, ...]
@@ -63,6 +67,7 @@ class Demonstrations:
     attractor: np.ndarray
     name: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
+    attractor_given: bool = False
 
     @classmethod
     def from_arrays(
@@ -155,6 +160,7 @@ class Demonstrations:
             times=tuple(_freeze(t) for t in tim),
             attractor=_freeze(target),
             name=name,
+            attractor_given=attractor is not None,
         )
 
     # -- views -------------------------------------------------------------------------------
@@ -182,6 +188,13 @@ class Demonstrations:
     def X_dot(self) -> np.ndarray:
         """All velocities stacked, shape (n_samples, d)."""
         return np.concatenate(self.velocities, axis=0)
+
+    @property
+    def demo_ids(self) -> np.ndarray:
+        """Index of the demonstration each row of :attr:`X` comes from, shape (n_samples,):
+        the ``groups`` of a scikit-learn split that keeps every demonstration whole
+        (``GroupKFold``), so no fold trains on part of a trajectory and tests on the rest."""
+        return np.repeat(np.arange(self.n_demos), [len(p) for p in self.positions])
 
     @property
     def starts(self) -> np.ndarray:
@@ -225,7 +238,7 @@ class Demonstrations:
         target = as_float_array(attractor, "attractor", ndim=1)
         if target.shape != (self.n_dims,):
             raise DataError(f"attractor must have shape ({self.n_dims},); got {target.shape}.")
-        return replace(self, attractor=_freeze(target))
+        return replace(self, attractor=_freeze(target), attractor_given=True)
 
     def __repr__(self) -> str:
         lengths = [len(p) for p in self.positions]
@@ -359,8 +372,9 @@ def smooth(demos: Demonstrations, *, window: int = 11, order: int = 3,
     for p in demos.positions:
         w = min(window, len(p) if len(p) % 2 else len(p) - 1)
         new_pos.append(savgol_filter(p, w, min(order, w - 1), axis=0) if w > order else p)
-    return Demonstrations.from_arrays(new_pos, times=list(demos.times), attractor=demos.attractor,
-                                      velocity_method=velocity_method, name=demos.name)
+    return _same_attractor(demos, Demonstrations.from_arrays(
+        new_pos, times=list(demos.times), attractor=demos.attractor,
+        velocity_method=velocity_method, name=demos.name))
 
 
 def trim_to_attractor(demos: Demonstrations, *, velocity_method: str = "forward"
@@ -375,31 +389,38 @@ def trim_to_attractor(demos: Demonstrations, *, velocity_method: str = "forward"
         end = max(int(np.argmin(np.linalg.norm(p - demos.attractor, axis=1))), MIN_SAMPLES - 1)
         pos.append(p[: end + 1])
         tim.append(t[: end + 1])
-    return Demonstrations.from_arrays(pos, times=tim, attractor=demos.attractor,
-                                      velocity_method=velocity_method, name=demos.name)
+    return _same_attractor(demos, Demonstrations.from_arrays(
+        pos, times=tim, attractor=demos.attractor, velocity_method=velocity_method,
+        name=demos.name))
 
 
 def subsample(demos: Demonstrations, step: int = 2) -> Demonstrations:
     """Keep every ``step``-th sample of each demo (velocities are kept, not recomputed)."""
     step = check_positive_int(step, "step")
-    return Demonstrations.from_arrays(
+    return _same_attractor(demos, Demonstrations.from_arrays(
         [p[::step] for p in demos.positions],
         [v[::step] for v in demos.velocities],
         [t[::step] for t in demos.times],
         attractor=demos.attractor,
         name=demos.name,
-    )
+    ))
 
 
 def shift_to_attractor(demos: Demonstrations) -> Demonstrations:
     """Express positions in the attractor frame (attractor moved to the origin)."""
-    return Demonstrations.from_arrays(
+    return _same_attractor(demos, Demonstrations.from_arrays(
         [p - demos.attractor for p in demos.positions],
         list(demos.velocities),
         list(demos.times),
         attractor=np.zeros(demos.n_dims),
         name=demos.name,
-    )
+    ))
+
+
+def _same_attractor(source: Demonstrations, derived: Demonstrations) -> Demonstrations:
+    """``derived`` (made from ``source`` by a preprocessing step that hands its attractor on)
+    with ``source``'s ``attractor_given``."""
+    return replace(derived, attractor_given=source.attractor_given)
 
 
 def train_test_split(demos: Demonstrations, *, test_size: int | float = 0.3,

@@ -6,6 +6,8 @@ callers can catch the standard types; the command line turns them into one-line 
 
 from __future__ import annotations
 
+from sklearn.exceptions import NotFittedError as _SklearnNotFittedError
+
 __all__ = [
     "StableDSError",
     "DataError",
@@ -25,8 +27,12 @@ class DataError(StableDSError, ValueError):
     """Demonstrations or arrays that cannot be used (wrong shape, NaN, too short, ...)."""
 
 
-class NotFittedError(StableDSError, AttributeError):
-    """A query was made on a model before :meth:`fit` was called."""
+class NotFittedError(StableDSError, _SklearnNotFittedError):
+    """A query was made on a model before :meth:`fit` was called.
+
+    A subclass of scikit-learn's ``NotFittedError`` (hence of ``ValueError`` and
+    ``AttributeError``), so code written for scikit-learn estimators catches it too.
+    """
 
 
 class SolverError(StableDSError, RuntimeError):

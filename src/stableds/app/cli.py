@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import sys
 import time
@@ -61,23 +60,51 @@ def _fail(message: str) -> NoReturn:
     raise SystemExit(EXIT_USAGE)
 
 
+#: ``--progress`` / ``--no-progress`` of the running command (None: not given).
+_PROGRESS_FLAG: list[bool | None] = [None]
+
+
 def _show_progress() -> bool:
+    """``--progress/--no-progress`` if given, else on when stderr is a terminal (or when
+    ``STABLEDS_PROGRESS=1``)."""
+    if _PROGRESS_FLAG[0] is not None:
+        return _PROGRESS_FLAG[0]
     return sys.stderr.isatty() or os.environ.get("STABLEDS_PROGRESS") == "1"
 
 
-class _ProgressHandler(logging.Handler):
-    """Library log records (e.g. one per sampler sweep) as progress lines."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        _progress("  " + record.getMessage())
-
-
 def _progress(message: str) -> None:
-    """Progress lines go to stderr when a person watches it (a terminal), or when
-    ``STABLEDS_PROGRESS=1``; pipes and logs then hold only results and the error line."""
+    """Progress lines go to stderr when progress is shown (see :func:`_show_progress`);
+    pipes and logs then hold only results and the error line."""
     if _show_progress():
         sys.stderr.write(message + "\n")
         sys.stderr.flush()
+
+
+class _ProgressBar:
+    """One tqdm bar on stderr for a fit's :class:`stableds.Progress` records: a new stage
+    (SEDS K=4, the DAMM sampler, ...) restarts the same bar instead of printing lines."""
+
+    def __init__(self) -> None:
+        self.bar: Any = None
+        self.key: tuple[str, int] | None = None
+
+    def __call__(self, record: Any) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=record.total, desc=record.stage, file=sys.stderr,
+                            leave=False, dynamic_ncols=True, unit="it")
+        elif (record.stage, record.total) != self.key:
+            self.bar.reset(total=record.total)
+            self.bar.set_description_str(record.stage, refresh=False)
+        self.key = (record.stage, record.total)
+        if record.detail:
+            self.bar.set_postfix_str(record.detail, refresh=False)
+        self.bar.update(record.done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 # -- argument helpers ---------------------------------------------------------------------------
@@ -91,6 +118,32 @@ def _vector(text: str, name: str) -> np.ndarray:
     if values.size == 0 or not np.all(np.isfinite(values)):
         raise ValueError(f"{name} must be comma-separated finite numbers; got {text!r}.")
     return values
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` of ``--set``: the value read as JSON (numbers, true/false, null, lists,
+    quoted strings), else kept as the string itself (``margin=auto``)."""
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise ValueError(f"--set must look like NAME=VALUE (e.g. --set max_iter=500); got "
+                         f"{text!r}.")
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return name, value
+
+
+def _apply_settings(model: Any, settings: Sequence[str]) -> None:
+    """``--set`` values through ``set_params`` (an unknown name: one line naming the valid
+    ones); the values themselves are checked by ``fit`` before any work."""
+    for text in settings:
+        name, value = parse_setting(text)
+        try:
+            model.set_params(**{name: value})
+        except ValueError as exc:
+            raise ValueError(f"--set {text}: {exc}") from None
 
 
 def _check_output(path: Path, force: bool) -> None:
@@ -124,12 +177,21 @@ def _components(text: str | None) -> int | str | None:
     return k
 
 
-def _load_data(spec: str, subsample: int, kind: str = "position") -> Any:
+def _load_data(spec: str, subsample: int, kind: str = "position", dt: float | None = None
+               ) -> Any:
     from ..data import load_data
     from ..demos import Demonstrations
     from ..demos import subsample as subsample_demos
 
-    demos = load_data(spec, kind=kind)
+    options = {}
+    if dt is not None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"--dt must be a positive number of seconds; got {dt!r}.")
+        if spec.partition(":")[0].lower() in ("lasa", "builtin") and not Path(spec).exists():
+            raise ValueError(f"--dt is the sampling period of data files without time stamps; "
+                             f"{spec} carries its own times. Drop --dt.")
+        options["dt"] = dt
+    demos = load_data(spec, kind=kind, **options)
     if subsample > 1:
         if not isinstance(demos, Demonstrations):
             raise ValueError("--subsample works on position demonstrations only; drop it for "
@@ -144,14 +206,22 @@ def _load_model(path: str) -> Any:
     return load(path)
 
 
-def _fit(method: str, demos: Any, k: int | str | None, seed: int) -> tuple[Any, float]:
+def _fit(method: str, demos: Any, k: int | str | None, seed: int, *,
+         settings: Sequence[str] = (), attractor: str | None = None) -> tuple[Any, float]:
     from ..methods import make_model
 
     model = make_model(method, n_components=k, random_state=seed)
+    _apply_settings(model, settings)
+    target = None if attractor is None else _vector(attractor, "--attractor")
     _progress(f"fitting {method} on {demos.name or 'data'}: {demos.n_demos} demos, "
               f"{demos.n_samples} points ...")
+    bar = _ProgressBar() if _show_progress() else None
     t0 = time.perf_counter()
-    model.fit(demos)
+    try:
+        model.fit(demos, attractor=target, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
     elapsed = time.perf_counter() - t0
     _progress(f"  done in {elapsed:.2f} s, K = {getattr(model, 'n_components_', '?')}")
     return model, elapsed
@@ -182,8 +252,9 @@ def cmd_fit(args: argparse.Namespace) -> None:
 
     out = Path(args.output)
     _check_output(out, args.force)
-    demos = _load_data(args.data, args.subsample, args.kind)
-    model, _ = _fit(args.method, demos, _components(args.k), args.seed)
+    demos = _load_data(args.data, args.subsample, args.kind, args.dt)
+    model, _ = _fit(args.method, demos, _components(args.k), args.seed, settings=args.set,
+                    attractor=args.attractor)
     save(model, out, overwrite=args.force)
     print(f"wrote {out}")
     print(_certificate_line(model, demos))
@@ -230,7 +301,7 @@ def _evaluate(model: Any, demos: Any) -> dict[str, Any]:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     model = _load_model(args.model)
-    demos = _load_data(args.data, args.subsample, args.kind)
+    demos = _load_data(args.data, args.subsample, args.kind, args.dt)
     metrics = _evaluate(model, demos)
     if args.json:
         print(json.dumps({k: v for k, v in metrics.items()}, sort_keys=True))
@@ -247,7 +318,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     out = Path(args.output)
     check_figure_path(out, args.force)
     model = _load_model(args.model)
-    demos = _load_data(args.data, args.subsample, args.kind) if args.data else None
+    demos = _load_data(args.data, args.subsample, args.kind, args.dt) if args.data else None
     paths = None
     if demos is not None:
         paths = rollout(model, demos.starts).positions
@@ -493,13 +564,21 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name: str, func: Any, help_text: str, **kw: Any) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text, **kw)
         p.set_defaults(func=func)
+        p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                       help="progress lines and bars on stderr (default: on when stderr is a "
+                            "terminal)")
         return p
 
-    def data_opts(p: argparse.ArgumentParser) -> None:
+    def data_opts(p: argparse.ArgumentParser, dt: bool = True) -> None:
         p.add_argument("--subsample", type=int, default=1, metavar="N",
                        help="keep every N-th sample of each demo (default 1)")
         p.add_argument("--kind", default="position", choices=["position", "pose"],
                        help="for files: 'pose' reads x,y,z + qw,qx,qy,qz demonstrations")
+        if dt:
+            p.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+                           help="sampling period of a data file without time stamps, used to "
+                                "differentiate its positions into velocities (default: the "
+                                "file's dt, else 1)")
 
     p = add("fit", cmd_fit, "fit a model to demonstrations and write it as JSON")
     p.add_argument("data", metavar="DATA")
@@ -509,6 +588,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of Gaussians, or bic/aic (default: the method's own rule)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.json)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="any setting of the method's estimator, e.g. --set max_iter=500 "
+                        "--set margin=0.1 (repeatable; VALUE read as JSON, else a string; "
+                        "applied after -k/--seed)")
+    p.add_argument("--attractor", default=None, metavar="X,Y[,Z...]",
+                   help="the target (default: the data's own, else the mean end point)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     data_opts(p)
 
@@ -534,7 +619,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True,
                    help="trajectory CSV (or a folder with --robot)")
     p.add_argument("--dt", type=float, default=None,
-                   help=f"time step in seconds (default {POINT_DT}; 0.001 with --robot)")
+                   help=f"integration time step in seconds (default {POINT_DT}; 0.001 with "
+                        "--robot)")
     p.add_argument("--max-steps", type=int, default=20000, dest="max_steps")
     p.add_argument("--integrator", default=None, choices=["euler", "rk4", "adaptive"],
                    help="default rk4 (semi-implicit Euler dynamics with --robot)")
@@ -587,7 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_VALUE_OPTIONS = ("--start", "--perturb", "--push-force", "--push-at")
+_VALUE_OPTIONS = ("--start", "--perturb", "--push-force", "--push-at", "--attractor")
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:
@@ -618,11 +704,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "subsample", 1) < 1:
         _fail(f"--subsample must be a positive integer; got {args.subsample}.")
     previous, warnings.showwarning = warnings.showwarning, _one_line_warning
-    logger = logging.getLogger("stableds")
-    handler = _ProgressHandler()
-    if _show_progress():
-        logger.addHandler(handler)
-        logger.setLevel(logging.INFO)
+    _PROGRESS_FLAG[0] = getattr(args, "progress", None)
     try:
         args.func(args)
     except (StableDSError, ValueError, TypeError, OSError, KeyError, ImportError) as exc:
@@ -633,18 +715,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         _fail("interrupted")
     finally:
         warnings.showwarning = previous
-        logger.removeHandler(handler)
+        _PROGRESS_FLAG[0] = None
     return 0
 
 
 def _one_line_warning(message: Warning | str, category: type[Warning], *_args: Any,
                       **_kw: Any) -> None:
-    sys.stderr.write(f"stableds: warning: {' '.join(str(message).split())}\n")
+    sys.stderr.write(f"stableds: warning: {_with_flags(' '.join(str(message).split()))}\n")
 
 
-#: Library messages name API arguments; the command line names its flags instead.
+#: Library messages name API arguments; the command line names its flags too.
 _API_TO_FLAGS = (("overwrite=True", "--force"), ("kind='position'", "--kind position"),
-                 ("kind='pose'", "--kind pose"))
+                 ("kind='pose'", "--kind pose"),
+                 ("increase max_iter", "increase max_iter (--set max_iter=N)"),
+                 ("raise max_steps", "raise max_steps (--max-steps N)"),
+                 ("Pass attractor=[...] to fit (or to Demonstrations.from_arrays)",
+                  "Pass --attractor X,Y[,Z...] (attractor=[...] to fit)"))
+
+
+def _with_flags(message: str) -> str:
+    for api, flag in _API_TO_FLAGS:
+        message = message.replace(api, flag)
+    return message
 
 
 def _describe(exc: BaseException) -> str:
@@ -653,10 +745,7 @@ def _describe(exc: BaseException) -> str:
         return f"cannot access {exc.filename}: {exc.strerror}"
     if isinstance(exc, KeyError):
         return f"missing key {exc}"
-    message = str(exc) or type(exc).__name__
-    for api, flag in _API_TO_FLAGS:
-        message = message.replace(api, flag)
-    return message
+    return _with_flags(str(exc) or type(exc).__name__)
 
 
 if __name__ == "__main__":  # pragma: no cover

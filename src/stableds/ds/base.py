@@ -12,17 +12,19 @@ Conventions
 
 from __future__ import annotations
 
-import inspect
 import warnings
 from typing import Any, ClassVar
 
 import numpy as np
+from sklearn.base import BaseEstimator
 
+from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted
 from ..demos import Demonstrations
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
 from ..math.lyapunov import StabilityCertificate
+from ..pose import PoseDemonstrations
 
 _REGISTRY: dict[str, type[DynamicalSystem]] = {}
 #: Names of the abstract bases (never loaded from a model file).
@@ -59,14 +61,30 @@ def registered_models() -> dict[str, type[DynamicalSystem]]:
     return dict(_REGISTRY)
 
 
-class DynamicalSystem:
+class DynamicalSystem(BaseEstimator):
     """Base class of every learned dynamical system ẋ = f(x).
 
     Subclasses implement ``_fit(X, X_dot, attractor, demos)``, ``_predict(X)`` and
     ``stability_certificate()``, and list their learned attributes in ``_state_attributes``.
+
+    The scikit-learn estimator protocol comes with the base class, so every model (a new
+    one included) is a scikit-learn multi-output regressor from positions to velocities:
+    ``get_params(deep=True)`` and ``set_params(**settings)`` (nested ``part__name`` for
+    settings that are estimators; an unknown name raises ``ValueError`` naming the valid ones,
+    values are checked by ``fit`` as scikit-learn prescribes), ``sklearn.base.clone``, a repr
+    of the settings that differ from the defaults, ``fit(X, y)`` with positions and
+    velocities, :meth:`score` (the velocity R², higher is better), ``n_features_in_`` after
+    ``fit`` and :class:`~stableds.exceptions.NotFittedError` (a subclass of scikit-learn's)
+    before it. ``GridSearchCV`` and ``cross_val_score`` therefore accept any model; the
+    attractor of array data is passed as a fit parameter (``search.fit(X, y, groups=demo_ids,
+    attractor=target)``), see ``examples/grid_search_seds.py``.
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = ("attractor_",)
+    #: Column blocks of the velocity that :meth:`score` scores separately and averages
+    #: (None: one block). Pose models score linear and angular velocities apart, since their
+    #: units differ.
+    _score_blocks: ClassVar[tuple[tuple[int, int], ...] | None] = None
 
     def __init_subclass__(cls, *, abstract: bool = False, **kwargs: Any) -> None:
         # Only concrete classes are registered, so a model file cannot name an abstract base
@@ -77,29 +95,72 @@ class DynamicalSystem:
         elif not cls.__name__.startswith("_"):
             _REGISTRY[cls.__name__] = cls
 
-    # -- settings ----------------------------------------------------------------------------
-    def get_params(self) -> dict[str, Any]:
-        """The settings given to ``__init__``."""
-        sig = inspect.signature(type(self).__init__)
-        return {p: getattr(self, p) for p in sig.parameters if p != "self"}
+    # -- settings (scikit-learn protocol) ----------------------------------------------------
+    def set_params(self, **params: Any) -> DynamicalSystem:
+        """Change settings (``name=value``, or ``part__name=value`` inside a setting that is
+        itself an estimator); returns self. Values are validated when :meth:`fit` runs.
 
-    def __repr__(self) -> str:
-        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({params})"
+        Raises
+        ------
+        ValueError
+            A name that is not a setting of this model (the message lists the valid ones).
+        """
+        valid = self.get_params(deep=True)
+        unknown = [name for name in params if name not in valid
+                   and name.partition("__")[0] not in valid]
+        if unknown:
+            raise ValueError(
+                f"{type(self).__name__} has no setting {unknown[0]!r}; valid settings are "
+                f"{', '.join(sorted(valid))}.")
+        return super().set_params(**params)
+
+    def __sklearn_tags__(self) -> Any:
+        from sklearn.utils import RegressorTags
+
+        tags = super().__sklearn_tags__()
+        tags.estimator_type = "regressor"
+        tags.regressor_tags = RegressorTags()
+        tags.target_tags.required = True
+        tags.target_tags.single_output = False
+        tags.target_tags.multi_output = True
+        return tags
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return all(hasattr(self, a) for a in self._state_attributes)
+
+    # -- pickling (joblib, multiprocessing): caches are rebuilt, as on load -------------------
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        return {k: v for k, v in state.items()
+                if not k.startswith("_") or k == "_sklearn_version"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        if self.__sklearn_is_fitted__():
+            self._after_load()
 
     # -- learning ----------------------------------------------------------------------------
-    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None
-            ) -> DynamicalSystem:
-        """Learn the model from demonstrations.
+    def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
+            progress: ProgressCallback | None = None) -> DynamicalSystem:
+        """Learn the model from demonstrations, or from positions and velocities.
 
         Parameters
         ----------
-        demos : Demonstrations or array-like (N, d)
-            Demonstrations, or stacked positions when ``X_dot`` is given.
-        X_dot : array-like (N, d), optional
+        X : Demonstrations or array-like (N, d)
+            Demonstrations, or stacked positions when ``y`` is given (scikit-learn's form).
+        y : array-like (N, d), optional
             Velocities of the stacked positions.
         attractor : array-like (d,), optional
-            Target; required with arrays, overrides ``demos.attractor`` otherwise.
+            The target. With arrays it is required (there are no demonstration ends to infer
+            it from; scikit-learn's searches pass it on as a fit parameter). With
+            Demonstrations it overrides ``X.attractor``; otherwise the attractor the
+            demonstrations carry is used: the one given to ``Demonstrations.from_arrays`` (or
+            read from the file), used as is, or else the mean of the demos' last points, which
+            is refused when those spread (see :func:`check_attractor_inferable`).
+        progress : callable, optional
+            Called with a :class:`stableds.Progress` after every iteration of the fit's
+            iterative steps (SEDS' solver, the PC-GMM / DAMM samplers, nested learners
+            included); the library itself never prints. See :mod:`stableds._progress`.
 
         Returns
         -------
@@ -108,10 +169,12 @@ class DynamicalSystem:
         Raises
         ------
         DataError
-            Malformed data (see :meth:`Demonstrations.from_arrays`).
+            Malformed data (see :meth:`Demonstrations.from_arrays`), or no attractor.
         """
-        X, Xd, target, demo_obj = _training_data(demos, X_dot, attractor)
-        self._fit(X, Xd, target, demo_obj)
+        with reporting(progress):
+            Xs, Xd, target, demo_obj = _training_data(X, y, attractor)
+            self._fit(Xs, Xd, target, demo_obj)
+        self.n_features_in_ = int(Xs.shape[1])
         return self
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -143,6 +206,62 @@ class DynamicalSystem:
     def _predict(self, X: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def _stacked(self, demos: Demonstrations | PoseDemonstrations
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """The model's inputs and velocities stacked from demonstrations (for :meth:`score`)."""
+        if not isinstance(demos, Demonstrations):
+            raise DataError(f"{type(self).__name__} models positions; score it on "
+                            f"Demonstrations, not {type(demos).__name__}.")
+        return demos.X, demos.X_dot
+
+    def score(self, X: Any, y: Any = None, sample_weight: Any = None) -> float:
+        """How well the model reproduces demonstrated velocities: the velocity R².
+
+        R² = 1 − Σ_n w_n‖ẏ_n − f(x_n)‖² / Σ_n w_n‖ẏ_n − ȳ‖² (:func:`velocity_r2`): 1 is a
+        perfect fit, 0 is no better than the mean velocity, and higher is better, as
+        scikit-learn's searches expect. The squared errors are summed over the coordinates
+        before the ratio (scikit-learn's ``multioutput="variance_weighted"``) rather than
+        averaged per axis, so the score does not depend on the orientation of the frame and
+        an axis the demonstrations barely move along does not dominate it; being a ratio, it
+        is unit-free and comparable across folds. For pose models linear and angular
+        velocities (different units) are scored apart and the two R² averaged.
+
+        Parameters
+        ----------
+        X : Demonstrations, PoseDemonstrations or array-like (n, d)
+            Data, or positions (poses for pose models) when ``y`` is given.
+        y : array-like (n, k), optional
+            Demonstrated velocities; required with arrays.
+        sample_weight : array-like (n,), optional
+
+        Returns
+        -------
+        float
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit`.
+        DataError
+            ``y`` missing with arrays, or of another shape than the predictions.
+        """
+        check_is_fitted(self, self._state_attributes)
+        if isinstance(X, (Demonstrations, PoseDemonstrations)):
+            if y is not None:
+                raise TypeError("y must not be given together with demonstrations.")
+            X, y = self._stacked(X)
+        if y is None:
+            raise DataError("score needs the demonstrated velocities y with positions X; "
+                            "call score(X, y) or score(demos).")
+        pred = self.predict(X)
+        target = as_float_array(y, "y", ndim=(1, 2))
+        if target.shape != pred.shape:
+            raise DataError(f"y must have the shape of the predictions {pred.shape}; got "
+                            f"{target.shape}.")
+        if pred.ndim == 1:
+            pred, target = pred[None], target[None]
+        return velocity_r2(target, pred, sample_weight=sample_weight, blocks=self._score_blocks)
+
     def stability_certificate(self) -> StabilityCertificate:
         """Evidence of global asymptotic stability, recomputed from the stored parameters."""
         raise NotImplementedError
@@ -155,7 +274,8 @@ class DynamicalSystem:
         for name in self._state_attributes:
             value = getattr(self, name)
             state[name] = np.asarray(value) if isinstance(value, np.ndarray) else value
-        return {"class": type(self).__name__, "params": self.get_params(), "state": state}
+        return {"class": type(self).__name__, "params": self.get_params(deep=False),
+                "state": state}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DynamicalSystem:
@@ -178,6 +298,7 @@ class DynamicalSystem:
         try:
             model._check_state()
             model._after_load()
+            model.n_features_in_ = int(np.shape(model.attractor_)[0])
         except ModelFileError:
             raise
         except (ValueError, TypeError, IndexError, KeyError, AttributeError,
@@ -202,6 +323,48 @@ class DynamicalSystem:
         """Recompute caches derived from the learned state."""
 
 
+def velocity_r2(y_true: np.ndarray, y_pred: np.ndarray, *, sample_weight: Any = None,
+                blocks: tuple[tuple[int, int], ...] | None = None) -> float:
+    """Coefficient of determination of predicted velocities, summed over coordinates.
+
+    R² = 1 − Σ_n w_n‖y_n − ŷ_n‖² / Σ_n w_n‖y_n − ȳ‖², ȳ the weighted mean velocity (equal to
+    scikit-learn's ``r2_score(..., multioutput="variance_weighted")``). With ``blocks``
+    (column ranges ``(start, stop)``) each block gets its own R² and their mean is returned.
+
+    Parameters
+    ----------
+    y_true, y_pred : ndarray (n, k)
+    sample_weight : array-like (n,), optional
+    blocks : tuple of (int, int), optional
+
+    Returns
+    -------
+    float
+        1 for a perfect fit, 0 for the mean velocity, negative when worse; when every
+        y_true equals its mean, 1 if the prediction is exact too, else 0 (scikit-learn's
+        convention).
+
+    Raises
+    ------
+    DataError
+        ``sample_weight`` not of length n, negative or all zero.
+    """
+    n = y_true.shape[0]
+    w = np.ones(n) if sample_weight is None else as_float_array(sample_weight, "sample_weight",
+                                                                 ndim=1)
+    if w.shape != (n,) or np.any(w < 0) or not w.sum() > 0:
+        raise DataError(f"sample_weight must be {n} non-negative weights, not all zero; got "
+                        f"shape {w.shape}.")
+    scores = []
+    for start, stop in blocks or ((0, y_true.shape[1]),):
+        yt, yp = y_true[:, start:stop], y_pred[:, start:stop]
+        mean = np.average(yt, axis=0, weights=w)
+        residual = float(np.sum(w * np.sum((yt - yp) ** 2, axis=1)))
+        total = float(np.sum(w * np.sum((yt - mean) ** 2, axis=1)))
+        scores.append(1.0 - residual / total if total > 0 else float(residual == 0.0))
+    return float(np.mean(scores))
+
+
 #: Last points of the demos may spread at most this fraction of the data's extent before the
 #: attractor is considered impossible to infer.
 ATTRACTOR_SPREAD = 0.1
@@ -223,8 +386,8 @@ def check_attractor_inferable(demos: Demonstrations) -> None:
         raise DataError(
             f"cannot infer the attractor: the demonstrations end up to {spread:.3g} apart from "
             f"their mean end point, more than {ATTRACTOR_SPREAD:.0%} of the data extent "
-            f"({extent:.3g}). Pass attractor=[...] to fit, or trim the demos so they end at "
-            "the target.")
+            f"({extent:.3g}). Pass attractor=[...] to fit (or to Demonstrations.from_arrays), "
+            "or trim the demos so they end at the target.")
 
 
 def check_convergent_data(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -361,8 +524,8 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None]:
     if isinstance(demos, Demonstrations):
         if X_dot is not None:
-            raise TypeError("X_dot must not be given together with Demonstrations.")
-        if attractor is None:
+            raise TypeError("y (velocities) must not be given together with Demonstrations.")
+        if attractor is None and not demos.attractor_given:
             check_attractor_inferable(demos)
         target = demos.attractor if attractor is None else attractor
         target = as_float_array(target, "attractor", ndim=1)
@@ -372,13 +535,14 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         return demos.X, demos.X_dot, target, demos
     if X_dot is None:
         raise TypeError(
-            "fit expects Demonstrations, or positions X with velocities X_dot and an attractor; "
-            f"got {type(demos).__name__} without X_dot. Use Demonstrations.from_arrays(...)."
+            "fit expects Demonstrations, or positions X with velocities y and an attractor; "
+            f"got {type(demos).__name__} without y. Use Demonstrations.from_arrays(...)."
         )
     X = as_float_array(demos, "X", ndim=2)
-    Xd = as_float_array(X_dot, "X_dot", ndim=2)
+    Xd = as_float_array(X_dot, "y", ndim=2)
     if X.shape != Xd.shape:
-        raise DataError(f"X and X_dot must have the same shape; got {X.shape} and {Xd.shape}.")
+        raise DataError(f"X and y (the velocities) must have the same shape; got {X.shape} "
+                        f"and {Xd.shape}.")
     if attractor is None:
         raise DataError("attractor is required when fitting from arrays; pass attractor=[...].")
     target = as_float_array(attractor, "attractor", ndim=1)

@@ -93,7 +93,7 @@ def make_learner(spec: Any, name: str, default: str) -> DynamicalSystem:
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
     if isinstance(spec, DynamicalSystem):
-        return type(spec)(**spec.get_params())
+        return type(spec)(**spec.get_params(deep=False))
     if isinstance(spec, dict) and set(spec) == {"class", "params"}:
         return model_class(spec["class"])(**spec["params"])
     raise TypeError(
@@ -105,7 +105,7 @@ def make_learner(spec: Any, name: str, default: str) -> DynamicalSystem:
 def learner_spec(spec: Any) -> Any:
     """The JSON-ready form of a learner setting (instances become class + settings)."""
     if isinstance(spec, DynamicalSystem):
-        return {"class": type(spec).__name__, "params": spec.get_params()}
+        return {"class": type(spec).__name__, "params": spec.get_params(deep=False)}
     return spec
 
 

@@ -105,6 +105,7 @@ class PoseDS(_PoseDataDS):
     _state = ("pose", 7, "x, y, z, qw, qx, qy, qz")
     _velocity = ("twists", 6)
     _parts = ("position", "orientation")
+    _score_blocks = ((0, 3), (3, 6))
 
     def __init__(self, *, position_learner: Any = None, orientation_learner: Any = None,
                  position_tol: float = 1e-3, angle_tol: float = 1e-2) -> None:

@@ -37,6 +37,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted
 from ..demos import Demonstrations
 from ..exceptions import DataError
@@ -76,21 +77,23 @@ class _PoseDataDS(DynamicalSystem):
     #: ``to_dict()``, what model files hold) and rebuilt from it on load.
     _parts: ClassVar[tuple[str, ...]]
 
-    def fit(self, demos: PoseDemonstrations | Any, X_dot: Any = None, *, attractor: Any = None
-            ) -> _PoseDataDS:
+    def fit(self, X: PoseDemonstrations | Any, y: Any = None, *, attractor: Any = None,
+            progress: ProgressCallback | None = None) -> _PoseDataDS:
         """Learn from pose demonstrations, or from stacked states and world-frame velocities.
 
         Parameters
         ----------
-        demos : PoseDemonstrations or array-like (N, m)
-            Demonstrations (poses, velocities and times), or stacked states when ``X_dot`` is
+        X : PoseDemonstrations or array-like (N, m)
+            Demonstrations (poses, velocities and times), or stacked states when ``y`` is
             given: quaternions (w, x, y, z), m = 4, for :class:`QuaternionDS`; poses
             (x, y, z, qw, qx, qy, qz), m = 7, for :class:`~stableds.ds.pose.PoseDS`.
-        X_dot : array-like (N, k), optional
+        y : array-like (N, k), optional
             Velocities of the stacked states: angular velocities (k = 3) or twists ``[v, ω]``
             (k = 6), world frame.
         attractor : array-like (m,), optional
             Target; required with arrays, overrides the demonstrations' attractor otherwise.
+        progress : callable, optional
+            See :meth:`DynamicalSystem.fit`.
 
         Returns
         -------
@@ -99,37 +102,51 @@ class _PoseDataDS(DynamicalSystem):
         Raises
         ------
         TypeError
-            Arrays without ``X_dot``, or ``X_dot`` beside PoseDemonstrations.
+            Arrays without ``y``, or ``y`` beside PoseDemonstrations.
         DataError
             Malformed data or target.
         ValueError
             Bad settings, or a learner that ends without a valid stability certificate.
         """
+        with reporting(progress):
+            self._fit_any(X, y, attractor)
+        self.n_features_in_ = self._state[1]
+        return self
+
+    def _fit_any(self, demos: Any, X_dot: Any, attractor: Any) -> None:
         self._check_settings()
         noun, m, fields = self._state
         velocities, k = self._velocity
         if isinstance(demos, PoseDemonstrations):
             if X_dot is not None:
-                raise TypeError("X_dot must not be given together with PoseDemonstrations.")
+                raise TypeError("y (velocities) must not be given together with "
+                                "PoseDemonstrations.")
             target = demos.attractor[7 - m:] if attractor is None else self._target(attractor)
             self._fit_demos(demos, target)
-            return self
+            return
         if X_dot is None:
             raise TypeError(
                 f"fit expects PoseDemonstrations, or {noun}s X (N, {m}) with {velocities} "
-                f"X_dot (N, {k}) and attractor=[{fields}]; got {type(demos).__name__} without "
-                "X_dot. Use PoseDemonstrations.from_arrays(...)."
+                f"y (N, {k}) and attractor=[{fields}]; got {type(demos).__name__} without "
+                "y. Use PoseDemonstrations.from_arrays(...)."
             )
         X = as_float_array(demos, "X", ndim=2)
-        V = as_float_array(X_dot, "X_dot", ndim=2)
+        V = as_float_array(X_dot, "y", ndim=2)
         if X.shape[1] != m or V.shape != (len(X), k):
-            raise DataError(f"X must be (N, {m}) {noun}s and X_dot (N, {k}) {velocities}; got "
+            raise DataError(f"X must be (N, {m}) {noun}s and y (N, {k}) {velocities}; got "
                             f"{X.shape} and {V.shape}.")
         if attractor is None:
             raise DataError(f"attractor (the target {noun}) is required when fitting from "
                             f"arrays; pass attractor=[{fields}].")
         self._fit_arrays(X, V, self._target(attractor))
-        return self
+
+    def _stacked(self, demos: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The model's states (last m pose columns) and velocities (last k twist columns)."""
+        if not isinstance(demos, PoseDemonstrations):
+            raise DataError(f"{type(self).__name__} models {self._state[0]}s; score it on "
+                            f"PoseDemonstrations, not {type(demos).__name__}.")
+        m, k = self._state[1], self._velocity[1]
+        return demos.X[:, 7 - m:], demos.twists[:, 6 - k:]
 
     def _target(self, value: Any) -> np.ndarray:
         noun, m, fields = self._state

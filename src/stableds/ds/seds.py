@@ -209,13 +209,14 @@ class SEDS(LinearMixtureDS):
         self.far_field = far_field
         self.random_state = random_state
 
-    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None
-            ) -> SEDS:
+    def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
+            progress: Any = None) -> SEDS:
         """Learn the model (see :meth:`DynamicalSystem.fit`).
 
-        When ``demos`` is a :class:`Demonstrations` and ``attractor`` is not given, the
-        attractor is ``demos.attractor``, which is only trusted when the demos' last points
-        lie close together: their largest distance from their mean must not exceed
+        When ``X`` is a :class:`Demonstrations` and ``attractor`` is not given, the
+        attractor is ``X.attractor``; when it was inferred (not given to
+        ``Demonstrations.from_arrays`` nor read from the file) it is only trusted when the demos'
+        last points lie close together: their largest distance from their mean must not exceed
         ``stableds.ds.base.ATTRACTOR_SPREAD`` (10 %) of the diagonal of the data's bounding box.
 
         Raises
@@ -225,7 +226,7 @@ class SEDS(LinearMixtureDS):
         SolverError
             L-BFGS-B failed, or the fitted model does not pass its stability certificate.
         """
-        return super().fit(demos, X_dot, attractor=attractor)
+        return super().fit(X, y, attractor=attractor, progress=progress)
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
@@ -300,7 +301,8 @@ class SEDS(LinearMixtureDS):
             init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins, reg,
                                           self._size_scale())
             result = solve_seds(E, V, init, objective=objective, margin=margins, reg=reg,
-                                max_iter=max_iter, tol=tol, far=far, size_scale=self._size_scale())
+                                max_iter=max_iter, tol=tol, far=far, size_scale=self._size_scale(),
+                                stage=f"SEDS K={k}")
             return result, {}, result.n_iter
         step = _thinning_step(n, d, candidates[-1], self.select_points)
         Es, Vs = E[::step], V[::step]
@@ -316,7 +318,8 @@ class SEDS(LinearMixtureDS):
             init = feasible_initial_guess(gmm.weights, gmm.means, gmm.covariances, margins[k],
                                           reg, self._size_scale())
             fits[k] = solve_seds(Es, Vs, init, objective=objective, margin=margins[k], reg=reg,
-                                 max_iter=budget, tol=tol, far=far, size_scale=self._size_scale())
+                                 max_iter=budget, tol=tol, far=far, size_scale=self._size_scale(),
+                                 stage=f"SEDS BIC selection K={k}")
             scores[k] = seds_bic(fits[k].value, n, k, d, objective)
             rises = rises + 1 if len(scores) > 1 and scores[k] > scores[k - 1] else 0
             if rises >= SELECT_PATIENCE:
@@ -327,7 +330,7 @@ class SEDS(LinearMixtureDS):
         if step > 1 or not result.converged:
             result = solve_seds(E, V, result.params, objective=objective, margin=margins[best],
                                 reg=reg, max_iter=max(max_iter - n_iter, 1), tol=tol,
-                                far=far, size_scale=self._size_scale())
+                                far=far, size_scale=self._size_scale(), stage=f"SEDS K={best}")
             n_iter += result.n_iter
         return result, scores, n_iter
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from .._progress import report
 from .damm import DAMM
 from .gmm import MixtureParams, fit_gmm
 from .pcgmm import PCGMM
@@ -25,13 +26,16 @@ _LOG = logging.getLogger("stableds.mixture")
 
 
 def _log_sweep(name: str):
-    """A sampler callback that reports each sweep as a log record (level INFO) on the logger
-    ``stableds.mixture``; the record carries ``iteration``, ``n_iter`` and ``n_components``."""
-    def report(iteration: int, n_iter: int, n_components: int) -> None:
+    """A sampler callback that reports each sweep as a :class:`stableds._progress.Progress`
+    (stage ``"<NAME> sampler"``, to the fit's ``progress`` callback) and as a log record
+    (level INFO) on the logger ``stableds.mixture``, which carries ``iteration``, ``n_iter``
+    and ``n_components``."""
+    def sweep(iteration: int, n_iter: int, n_components: int) -> None:
+        report(f"{name} sampler", iteration, n_iter, f"K = {n_components}")
         _LOG.info("%s sweep %d/%d: K = %d", name, iteration, n_iter, n_components,
                   extra={"iteration": iteration, "n_iter": n_iter,
                          "n_components": n_components})
-    return report
+    return sweep
 
 
 def _clustering_object(name: str, random_state: Any) -> Any:

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
+from .._progress import report
 from ..exceptions import SolverError
 from ..math.gaussian import LOG_2PI, gaussian_log_pdf_columns
 from ..math.spd import nearest_spd, symmetrize
@@ -529,8 +530,8 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
 # -- solver ---------------------------------------------------------------------------------
 def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective: str,
                margin: float | np.ndarray, reg: float, max_iter: int = 500,
-               tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0
-               ) -> SedsResult:
+               tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0,
+               stage: str = "SEDS") -> SedsResult:
     """Minimize the SEDS objective from a feasible ``init`` by L-BFGS-B on :func:`pack_parameters`.
 
     Parameters
@@ -554,6 +555,9 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
         last ``STALL_WINDOW`` iterations. A window, unlike a per-iteration test, is not
         fooled by one short step; L-BFGS-B's own ``ftol`` is only kept as a safety net at
         1e-12.
+    stage : str
+        Label of the :func:`stableds._progress.report` record sent after every iteration
+        (``done`` = iterations so far, ``total`` = ``max_iter``).
 
     Raises
     ------
@@ -585,11 +589,13 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
         J, g = raw(t)
         return J / scale, g / scale
     theta, n_iter, status, message = theta0, 0, 0, ""
+    jname = "J/J0" if scale != 1.0 else "J"
     reason = StopReason.CONVERGED
     history: list[float] = []
 
     def stall(intermediate_result) -> None:
         history.append(float(intermediate_result.fun))
+        report(stage, n_iter + len(history), max_iter, f"{jname} = {history[-1]:.4g}")
         if len(history) > STALL_WINDOW and (history[-STALL_WINDOW - 1] - history[-1]
                                             <= tol * abs(history[-1])):
             raise StopIteration
