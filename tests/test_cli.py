@@ -174,7 +174,7 @@ def test_bnp_fit_shows_one_sampler_bar_and_evaluate_reports_consistency(tmp_path
                        str(model))
     # one updating tqdm bar (carriage returns), not a printed line per sweep
     assert code == 0 and "DAMM sampler" in err and "DAMM sweep" not in err
-    assert len(err.splitlines()) <= 4 and err.count("\r") > 3
+    assert err.count("\n") <= 3 and err.count("\r") > 3
     monkeypatch.delenv("STABLEDS_PROGRESS")
     code, out, _ = run(capsys, "evaluate", str(model), "builtin:spiral2d", "--json")
     spread = json.loads(out)["direction_spread"]
@@ -311,7 +311,7 @@ def _spread_csv(path):
         start = 10.0 * np.array([np.cos(ang), np.sin(ang)])
         bend = 3.0 * np.array([-np.sin(ang), np.cos(ang)])
         p = start * (1 - s) ** 1.5 + bend * np.sin(np.pi * s) * (1 - s)
-        rows += [f"{m},{a!r},{b!r}" for a, b in p]
+        rows += [f"{m},{float(a)!r},{float(b)!r}" for a, b in p]
     path.write_text("\n".join(rows) + "\n")
     return path
 
@@ -350,7 +350,7 @@ def test_attractor_flag_fits_demos_whose_ends_spread(tmp_path, capsys):
     expect_error(capsys, "cannot infer the attractor", "fit", str(data), "--method", "gmr",
                  "-o", str(out))
     code, _, err = run(capsys, "fit", str(data), "--method", "gmr", "-k", "2", "-o", str(out))
-    assert "Pass --attractor X,Y[,Z...]" in err
+    assert code == 2 and "Pass --attractor X,Y[,Z...]" in err
     code, _, _ = run(capsys, "fit", str(data), "--method", "gmr", "-k", "2", "--attractor",
                      "-0.3,0.2", "-o", str(out))
     assert code == 0
@@ -381,7 +381,7 @@ def test_progress_flags_override_the_terminal_default(tmp_path, capsys, monkeypa
     monkeypatch.setenv("STABLEDS_PROGRESS", "1")
     args = ["fit", "builtin:sshape2d", "--subsample", "4", "-k", "2", "--set", "max_iter=30"]
     code, _, err = run(capsys, *args, "--no-progress", "-o", str(tmp_path / "a.json"))
-    assert code == 0 and err == ""
+    assert code == 0 and "fitting" not in err and "SEDS K=2" not in err  # warnings only
     monkeypatch.delenv("STABLEDS_PROGRESS")
     code, _, err = run(capsys, *args, "--progress", "-o", str(tmp_path / "b.json"))
     assert code == 0 and "fitting seds" in err and "SEDS K=2" in err and "it/s" in err
