@@ -131,6 +131,21 @@ def test_clone_gives_an_unfitted_copy_with_the_same_settings(case):
         copy.predict(_queries(model))
 
 
+@pytest.mark.parametrize("name", sorted(registered_models()))
+def test_init_takes_keyword_only_settings_and_stores_them_unchanged(name):
+    import inspect
+
+    cls = registered_models()[name]
+    params = [p for p in inspect.signature(cls.__init__).parameters.values()
+              if p.name != "self"]
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in params), params
+    marker = object()
+    for p in params:
+        model = cls(**{p.name: marker})
+        assert getattr(model, p.name) is marker and vars(model).keys() == {
+            q.name for q in params}
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_get_params_set_params_round_trip_and_unknown_names(case):
     model = _unfitted(case)
@@ -151,6 +166,8 @@ def test_set_params_reaches_into_a_nested_learner():
     pose.set_params(position_learner__max_iter=7)
     assert pose.position_learner.max_iter == 7
     assert clone(pose).position_learner.max_iter == 7
+    with pytest.raises(ValueError, match="no setting 'orientation_learner__max_iter'"):
+        pose.set_params(orientation_learner__max_iter=7)  # a method name, not an estimator
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -331,6 +348,10 @@ def test_preprocessing_keeps_whether_the_attractor_was_given():
         for step in (subsample, smooth, trim_to_attractor, shift_to_attractor):
             assert step(demos).attractor_given is demos.attractor_given
     assert _arc_demos().with_attractor([1.0, 0.0]).attractor_given
+    ids = POSITIONS.demo_ids
+    assert ids.shape == (POSITIONS.n_samples,) and list(np.unique(ids)) == [0, 1, 2]
+    for m, p in enumerate(POSITIONS.positions):
+        np.testing.assert_array_equal(POSITIONS.X[ids == m], p)
 
 
 # -- progress -------------------------------------------------------------------------------------

@@ -3,6 +3,11 @@
 Every expected failure (bad data, unknown method, existing output, ...) ends in one line on
 stderr, ``stableds: error: ...``, and exit status 2 — never a traceback. Set the environment
 variable ``STABLEDS_DEBUG=1`` to see the traceback instead.
+
+Progress (a line per step and one tqdm bar that follows a fit's iterations: SEDS' solver, the
+PC-GMM / DAMM samplers) goes to stderr with ``--progress``, never with ``--no-progress``;
+without either flag it is shown when stderr is a terminal or ``STABLEDS_PROGRESS=1``. The
+library never prints: the bar is the ``progress`` callback passed to ``fit``.
 """
 
 from __future__ import annotations
@@ -576,9 +581,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="for files: 'pose' reads x,y,z + qw,qx,qy,qz demonstrations")
         if dt:
             p.add_argument("--dt", type=float, default=None, metavar="SECONDS",
-                           help="sampling period of a data file without time stamps, used to "
-                                "differentiate its positions into velocities (default: the "
-                                "file's dt, else 1)")
+                           help="sampling period in seconds of a data file without time "
+                                "stamps: its positions are differentiated with it, and "
+                                "evaluate's rollouts step at it (default: the file's dt, "
+                                "else 1)")
 
     p = add("fit", cmd_fit, "fit a model to demonstrations and write it as JSON")
     p.add_argument("data", metavar="DATA")

@@ -105,9 +105,8 @@ class DynamicalSystem(BaseEstimator):
         ValueError
             A name that is not a setting of this model (the message lists the valid ones).
         """
-        valid = self.get_params(deep=True)
-        unknown = [name for name in params if name not in valid
-                   and name.partition("__")[0] not in valid]
+        valid = self.get_params(deep=True)  # nested names only for estimator-valued settings
+        unknown = [name for name in params if name not in valid]
         if unknown:
             raise ValueError(
                 f"{type(self).__name__} has no setting {unknown[0]!r}; valid settings are "
