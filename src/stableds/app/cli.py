@@ -65,15 +65,15 @@ def _fail(message: str) -> NoReturn:
     raise SystemExit(EXIT_USAGE)
 
 
-#: ``--progress`` / ``--no-progress`` of the running command (None: not given).
-_PROGRESS_FLAG: list[bool | None] = [None]
+#: The running command's name and its ``--progress`` / ``--no-progress`` (None: not given).
+_RUN: dict[str, Any] = {"command": None, "progress": None}
 
 
 def _show_progress() -> bool:
     """``--progress/--no-progress`` if given, else on when stderr is a terminal (or when
     ``STABLEDS_PROGRESS=1``)."""
-    if _PROGRESS_FLAG[0] is not None:
-        return _PROGRESS_FLAG[0]
+    if _RUN["progress"] is not None:
+        return bool(_RUN["progress"])
     return sys.stderr.isatty() or os.environ.get("STABLEDS_PROGRESS") == "1"
 
 
@@ -710,7 +710,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "subsample", 1) < 1:
         _fail(f"--subsample must be a positive integer; got {args.subsample}.")
     previous, warnings.showwarning = warnings.showwarning, _one_line_warning
-    _PROGRESS_FLAG[0] = getattr(args, "progress", None)
+    _RUN.update(command=args.command, progress=getattr(args, "progress", None))
     try:
         args.func(args)
     except (StableDSError, ValueError, TypeError, OSError, KeyError, ImportError) as exc:
@@ -721,7 +721,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _fail("interrupted")
     finally:
         warnings.showwarning = previous
-        _PROGRESS_FLAG[0] = None
+        _RUN.update(command=None, progress=None)
     return 0
 
 
@@ -730,18 +730,21 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: A
     sys.stderr.write(f"stableds: warning: {_with_flags(' '.join(str(message).split()))}\n")
 
 
-#: Library messages name API arguments; the command line names its flags too.
-_API_TO_FLAGS = (("overwrite=True", "--force"), ("kind='position'", "--kind position"),
-                 ("kind='pose'", "--kind pose"),
-                 ("increase max_iter", "increase max_iter (--set max_iter=N)"),
-                 ("raise max_steps", "raise max_steps (--max-steps N)"),
+#: Library messages name API arguments; the command line names its flags instead or too:
+#: (API text, text with the flag, the commands that have the flag; None: every command).
+_API_TO_FLAGS = (("overwrite=True", "--force", None),
+                 ("kind='position'", "--kind position", None),
+                 ("kind='pose'", "--kind pose", None),
+                 ("increase max_iter", "increase max_iter (--set max_iter=N)", ("fit",)),
+                 ("raise max_steps", "raise max_steps (--max-steps N)", ("simulate",)),
                  ("Pass attractor=[...] to fit (or to Demonstrations.from_arrays)",
-                  "Pass --attractor X,Y[,Z...] (attractor=[...] to fit)"))
+                  "Pass --attractor X,Y[,Z...] (attractor=[...] to fit)", ("fit",)))
 
 
 def _with_flags(message: str) -> str:
-    for api, flag in _API_TO_FLAGS:
-        message = message.replace(api, flag)
+    for api, flag, commands in _API_TO_FLAGS:
+        if commands is None or _RUN["command"] in commands:
+            message = message.replace(api, flag)
     return message
 
 
