@@ -26,7 +26,7 @@ def test_glossary_has_one_line_per_term():
     text = README.read_text(encoding="utf-8").split("## Glossary", 1)[1].split("\n## ", 1)[0]
     terms = re.findall(r"^- \*\*(.+?)\*\* — ", text, flags=re.MULTILINE)
     assert terms == ["attractor", "margin", "weights_", "rate", "tolerance", "demonstrations",
-                     "start", "certificate", "component", "schema version"]
+                     "start", "certificate", "component", "progress", "schema version"]
 
 
 @pytest.mark.parametrize("fn, names, stale", [
@@ -44,6 +44,8 @@ def test_glossary_has_one_line_per_term():
     (plot_trajectories_3d, {"attractor"}, {"target"}),
     (simulate_arm, {"start", "tol", "angle_tol"}, {"x0", "orientation_tol"}),
     (simulate_many, {"starts"}, {"x0"}),
+    (SEDS.fit, {"X", "y", "attractor", "progress"}, {"X_dot", "demos", "callback"}),
+    (LPVDS.fit, {"X", "y", "attractor", "progress"}, {"X_dot", "demos", "callback"}),
 ])
 def test_public_signatures_use_the_glossary_names(fn, names, stale):
     params = _params(fn)
