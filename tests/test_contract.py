@@ -402,7 +402,7 @@ EXPECTED_FAILED = {name: _NEEDS_DS_DATA for name in (
     "check_sample_weights_not_an_array", "check_sample_weights_list",
     "check_sample_weights_shape", "check_sample_weights_not_overwritten",
     "check_sample_weight_equivalence_on_sparse_data", "check_sample_weights_invariance",
-    "check_fit_non_negative", "check_fit2d_1sample")}
+    "check_fit_non_negative")}
 #: Checks that must pass for every model (no generic data is fitted).
 MUST_PASS = ("check_estimator_cloneable", "check_estimator_tags_renamed",
              "check_valid_tag_types", "check_estimator_repr", "check_no_attributes_set_in_init",
