@@ -32,6 +32,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from stableds.io import write_text  # noqa: E402
 from stableds.mixture import DAMM, PCGMM, fit_gmm  # noqa: E402
 from stableds.mixture.consistency import direction_spread  # noqa: E402
 
@@ -201,8 +202,7 @@ def main() -> None:
         out += lpvds_section(single, args.clusterings.split(",")) + [""]
     print("\n".join(out))
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as fh:
-            fh.write("\n".join(out) + "\n")
+        write_text(args.out, "\n".join(out) + "\n", overwrite=True)
     print(f"numpy {np.__version__}; {os.cpu_count()} CPUs; shared machine, timings are noisy")
 
 

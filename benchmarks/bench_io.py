@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from stableds.data import load_demos
+from stableds.io import write_text
 
 
 def write_csv(path: Path, n_demos: int, rows_per_demo: int = 3) -> None:
@@ -25,7 +26,7 @@ def write_csv(path: Path, n_demos: int, rows_per_demo: int = 3) -> None:
     for j in range(rows_per_demo):
         xy = rng.normal(size=(n_demos, 2)) + j
         lines += [f"{m},{j * 0.01!r},{x!r},{y!r}" for m, (x, y) in enumerate(xy.tolist())]
-    path.write_text("\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n", overwrite=True)
 
 
 def main() -> None:

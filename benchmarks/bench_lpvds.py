@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from stableds.data import lasa_names, load_data, load_lasa  # noqa: E402
 from stableds.demos import subsample  # noqa: E402
 from stableds.ds.lpvds import LPVDS  # noqa: E402
+from stableds.io import write_text  # noqa: E402
 from stableds.metrics import evaluate  # noqa: E402
 
 CONSTRAINTS = ("qlf", "pqlf", "pqlf-joint")
@@ -130,8 +131,7 @@ def main() -> None:
                 out.append(f"- {name}: " + ", ".join(f"{c} {v:.3f}" for c, v in by.items()))
     print("\n".join(out))
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as fh:
-            fh.write("\n".join(out) + "\n")
+        write_text(args.out, "\n".join(out) + "\n", overwrite=True)
     print(f"\nnumpy {np.__version__}; {os.cpu_count()} CPUs; timings are noisy on a shared machine")
 
 

@@ -31,6 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from stableds import SEDS
 from stableds.data import lasa_single_pattern_names, load_lasa
+from stableds.io import write_text
 from stableds.metrics import cosine_dissimilarity, grid_convergence, velocity_rmse
 
 
@@ -112,8 +113,7 @@ def main() -> None:
     print()
     print(table)
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as fh:
-            fh.write(table + "\n")
+        write_text(args.out, table + "\n", overwrite=True)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 import stableds
+from stableds.io import save_figure
 from stableds.methods import make_model
 from stableds.metrics import grid_convergence
 from stableds.plotting import plot_comparison
@@ -41,7 +42,7 @@ def main() -> None:
             print(f"{shape:<12} {m:<12} {done:>9}/{demos.n_demos} {grid:>6.0%}")
         fig = plot_comparison(models, demos, {m: r.positions for m, r in runs.items()},
                               titles=titles)
-        fig.savefig(out / f"lasa_{shape}_gmr_vs_stable.png", dpi=80)
+        save_figure(fig, out / f"lasa_{shape}_gmr_vs_stable.png", overwrite=True, dpi=80)
 
 
 if __name__ == "__main__":

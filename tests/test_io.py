@@ -133,7 +133,7 @@ def test_edited_lpvds_file_is_refused(lpv_model, mutate, message):
 
 
 def test_deeply_nested_json_and_folders(model, tmp_path):
-    with pytest.raises(ModelFileError, match="nests too deeply"):
+    with pytest.raises(ModelFileError, match="nesting depth is 100,000, above the limit of 64"):
         model_from_json("[" * 100000 + "]" * 100000)
     with pytest.raises(IsADirectoryError, match="is a folder, not a model file"):
         load(tmp_path)

@@ -12,6 +12,8 @@ __all__ = [
     "NotFittedError",
     "SolverError",
     "ModelFileError",
+    "LimitError",
+    "WriteError",
     "ConvergenceWarning",
     "StepSizeWarning",
 ]
@@ -48,6 +50,19 @@ class SolverError(StableDSError, RuntimeError):
 
 class ModelFileError(StableDSError, ValueError):
     """A model file is missing a field, has an unknown schema version or is corrupted."""
+
+
+class LimitError(DataError, ModelFileError):
+    """A file or array larger than a :class:`stableds.io.Limits` cap (size, elements, inflated
+    size, JSON depth or number range, components, dimensions); refused before it is built.
+
+    Both a :class:`DataError` and a :class:`ModelFileError`, as data files and model files
+    share the limits."""
+
+
+class WriteError(StableDSError, OSError):
+    """A file could not be written (a full disk, a read-only file system, no permission); the
+    message names the file and the reason. Nothing partial is left behind."""
 
 
 class ConvergenceWarning(UserWarning):

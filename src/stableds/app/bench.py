@@ -14,17 +14,36 @@ Protocol (also in ``benchmarks/PROTOCOL.md`` and ``stableds bench --help``)
 Pairs run serially, in parallel on one machine (joblib, ``jobs``), or on a Dask cluster
 (``scheduler="tcp://host:port"``, the ``stableds[dask]`` extra). A pair that fails is recorded
 with its error and the run goes on.
+
+Output folder, manifest and resume
+----------------------------------
+The results are staged in a hidden folder beside the output folder (``.<name>.stableds-tmp``,
+see :func:`stableds.io.staging_folder`) and moved into place when complete
+(:func:`stableds.io.commit_folder`), so the output folder holds either the previous results or
+the complete new ones, never a mix; with ``overwrite`` (``--force``) its whole content is
+replaced (no file of an earlier run with other methods stays). Every finished pair is saved
+at once as ``cells/<method>--<dataset>--<hash>.json`` (its record and fitted model) in the
+staging folder. ``manifest.json``, written last, lists every file of the folder with its size
+and SHA-256 and every cell.
+
+``resume=True`` (``--resume``) reuses finished cells: those listed in the output folder's
+manifest (whose files match their SHA-256) and those a killed run left in the staging folder,
+for the same protocol; the other requested pairs are computed, failed pairs again. The new
+folder holds the requested methods × datasets only.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import platform
+import re
 import time
 import timeit
 import traceback
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -71,6 +90,30 @@ class BenchRecord:
         out = asdict(self)
         out.pop("model")
         return out
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], model: dict[str, Any] | None = None
+                  ) -> BenchRecord:
+        """The record of :meth:`to_json` (and its model's ``to_dict()``).
+
+        Raises
+        ------
+        ValueError
+            A field is missing or of the wrong type.
+        """
+        try:
+            record = cls(method=str(data["method"]), dataset=str(data["dataset"]),
+                         protocol=str(data["protocol"]), ok=bool(data["ok"]),
+                         metrics={str(k): None if v is None else float(v)
+                                  for k, v in dict(data.get("metrics") or {}).items()},
+                         n_components=data.get("n_components"),
+                         certificate_holds=data.get("certificate_holds"),
+                         error=data.get("error"),
+                         warnings=tuple(str(w) for w in data.get("warnings") or ()),
+                         model=model)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"a benchmark record lacks or misspells a field ({exc}).") from None
+        return record
 
 
 def expand_datasets(specs: Sequence[str]) -> list[str]:
@@ -180,7 +223,9 @@ def _run_pair(method: str, dataset: str, protocol: str) -> BenchRecord:
 
 def run_benchmark(methods: Sequence[str], datasets: Sequence[str], *, protocol: str = "repro",
                   jobs: int = 1, scheduler: str | None = None,
-                  progress: Callable[[int, int, str], None] | None = None
+                  progress: Callable[[int, int, str], None] | None = None,
+                  done: Mapping[tuple[str, str], BenchRecord] | None = None,
+                  on_record: Callable[[BenchRecord], None] | None = None
                   ) -> list[BenchRecord]:
     """Run every method × dataset pair and return the records in a fixed order.
 
@@ -192,6 +237,10 @@ def run_benchmark(methods: Sequence[str], datasets: Sequence[str], *, protocol: 
         Address of a Dask distributed scheduler (``tcp://host:port``).
     progress : callable, optional
         Called as ``progress(done, total, label)`` after each pair.
+    done : mapping, optional
+        Records of pairs already finished, by ``(method, dataset)``: kept, not run again.
+    on_record : callable, optional
+        Called with each new record as soon as it is finished (e.g. to save it).
 
     Raises
     ------
@@ -200,30 +249,39 @@ def run_benchmark(methods: Sequence[str], datasets: Sequence[str], *, protocol: 
     """
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {protocol!r}.")
-    pairs = [(m, d) for d in datasets for m in methods]
+    every = [(m, d) for d in datasets for m in methods]
+    kept = {pair: rec for pair, rec in (done or {}).items() if pair in every}
+    pairs = [pair for pair in every if pair not in kept]
     total = len(pairs)
-    report = progress or (lambda _i, _n, _l: None)
-    if scheduler:
-        return _run_dask(pairs, protocol, scheduler, report)
-    if jobs == 1:
-        records = []
-        for i, (m, d) in enumerate(pairs):
-            records.append(run_pair(m, d, protocol))
-            report(i + 1, total, f"{m} on {d}")
-        return records
-    from joblib import Parallel, delayed
+    progress = progress or (lambda _i, _n, _l: None)
 
-    records = []
-    outputs = Parallel(n_jobs=jobs, return_as="generator")(
-        delayed(run_pair)(m, d, protocol) for m, d in pairs)
-    for i, rec in enumerate(outputs):
-        records.append(rec)
-        report(i + 1, total, f"{rec.method} on {rec.dataset}")
-    return records
+    def report(i: int, n: int, rec: BenchRecord) -> None:
+        if on_record is not None:
+            on_record(rec)
+        progress(i, n, f"{rec.method} on {rec.dataset}")
+
+    if scheduler:
+        new = _run_dask(pairs, protocol, scheduler, report)
+    elif jobs == 1:
+        new = []
+        for i, (m, d) in enumerate(pairs):
+            new.append(run_pair(m, d, protocol))
+            report(i + 1, total, new[-1])
+    else:
+        from joblib import Parallel, delayed
+
+        new = []
+        outputs = Parallel(n_jobs=jobs, return_as="generator")(
+            delayed(run_pair)(m, d, protocol) for m, d in pairs)
+        for i, rec in enumerate(outputs):
+            new.append(rec)
+            report(i + 1, total, rec)
+    found = {**kept, **{(r.method, r.dataset): r for r in new}}
+    return [found[pair] for pair in every]
 
 
 def _run_dask(pairs: list[tuple[str, str]], protocol: str, scheduler: str,
-              report: Callable[[int, int, str], None]) -> list[BenchRecord]:
+              report: Callable[[int, int, BenchRecord], None]) -> list[BenchRecord]:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -244,7 +302,7 @@ def _run_dask(pairs: list[tuple[str, str]], protocol: str, scheduler: str,
         for done, fut in enumerate(as_completed(futures), start=1):
             rec = fut.result()
             records[index[fut.key]] = rec
-            report(done, len(pairs), f"{rec.method} on {rec.dataset}")
+            report(done, len(pairs), rec)
         return [r for r in records if r is not None]
     finally:
         client.close()
@@ -352,6 +410,10 @@ def results_markdown(records: Sequence[BenchRecord], *, command: str, protocol: 
 
 
 RESULT_FILES = ("results.json", "results.md", "metrics_boxplot.png")
+MANIFEST = "manifest.json"
+CELLS = "cells"
+BENCH_FORMAT = "stableds-bench"
+CELL_FORMAT = "stableds-bench-cell"
 
 
 def field_figure_name(method: str) -> str:
@@ -359,8 +421,113 @@ def field_figure_name(method: str) -> str:
     return f"fields_{method}.png"
 
 
-def check_outputs(out: Any, methods: Sequence[str], *, overwrite: bool = False) -> Path:
+def cell_file_name(method: str, dataset: str) -> str:
+    """``cells/<method>--<dataset>--<hash>.json``: a readable name (the dataset's file name for
+    paths) made unique by a hash of the pair."""
+    key = hashlib.sha256(f"{method}\0{dataset}".encode()).hexdigest()[:12]
+    readable = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{method}--{Path(dataset).name}")[:60]
+    return f"{CELLS}/{readable}--{key}.json"
+
+
+def cell_text(record: BenchRecord) -> str:
+    """The cell file of a finished pair: its record and fitted model (a model-file document,
+    validated again when a resumed run reads it)."""
+    from ..io import model_to_json
+
+    doc: dict[str, Any] = {"format": CELL_FORMAT, "record": record.to_json()}
+    if record.model is not None:
+        doc["model"] = json.loads(model_to_json(DynamicalSystem.from_dict(record.model)))
+    return json.dumps(doc, indent=1)
+
+
+def read_cell(path: Any) -> BenchRecord:
+    """The record (with its model) of a cell file written by :func:`cell_text`.
+
+    Raises
+    ------
+    ModelFileError, ValueError, OSError
+        Not a readable cell file.
+    """
+    from ..io import model_from_json, parse_json, read_bytes
+
+    path, data = read_bytes(path, what="benchmark cell file")
+    doc = parse_json(data, source=str(path))
+    if not isinstance(doc, dict) or doc.get("format") != CELL_FORMAT:
+        raise ValueError(f"{path} is not a stableds benchmark cell file.")
+    model = doc.get("model")
+    state = None if model is None else model_from_json(json.dumps(model),
+                                                       source=str(path)).to_dict()
+    return BenchRecord.from_json(doc["record"], state)
+
+
+def write_cell(stage: Any, record: BenchRecord) -> Path:
+    """Save a finished pair into the staging folder ``stage`` (atomically)."""
+    from ..io import write_text
+
+    return write_text(Path(stage) / cell_file_name(record.method, record.dataset),
+                      cell_text(record), overwrite=True)
+
+
+def read_manifest(out: Any) -> dict[str, Any] | None:
+    """The manifest of a benchmark folder, or None where there is none.
+
+    Raises
+    ------
+    ValueError
+        A manifest that is not one of a stableds benchmark.
+    """
+    from ..io import parse_json, read_bytes
+
+    path = Path(out) / MANIFEST
+    if not path.is_file():
+        return None
+    _, data = read_bytes(path, what="benchmark manifest")
+    doc = parse_json(data, source=str(path))
+    if not (isinstance(doc, dict) and doc.get("format") == BENCH_FORMAT
+            and isinstance(doc.get("files"), list) and isinstance(doc.get("cells"), list)):
+        raise ValueError(f"{path} is not the manifest of a stableds benchmark folder; choose "
+                         "another folder, or drop --resume and pass overwrite=True to replace "
+                         "its content.")
+    return doc
+
+
+def resumable_cells(out: Any, stage: Any, protocol: str) -> dict[tuple[str, str], BenchRecord]:
+    """Finished, successful pairs of ``protocol`` that a resumed run keeps: the cells listed
+    in ``out``'s manifest whose files match their SHA-256, then the cells in the staging
+    folder ``stage`` (left by a run that was killed). Unreadable cells are skipped (their pair
+    is computed again)."""
+    from ..io import sha256_file
+
+    out, stage = Path(out), Path(stage)
+    found: dict[tuple[str, str], BenchRecord] = {}
+    manifest = read_manifest(out) if out.is_dir() else None
+    candidates: list[Path] = []
+    if manifest is not None:
+        digests = {f.get("name"): f.get("sha256") for f in manifest["files"]
+                   if isinstance(f, dict)}
+        for cell in manifest["cells"]:
+            name = cell.get("file") if isinstance(cell, dict) else None
+            path = out / str(name)
+            if name in digests and path.is_file() and sha256_file(path) == digests[name]:
+                candidates.append(path)
+    if stage.is_dir() and (stage / CELLS).is_dir():
+        candidates += sorted(p for p in (stage / CELLS).glob("*.json"))
+    for path in candidates:
+        try:
+            rec = read_cell(path)
+        except (ValueError, OSError):
+            continue
+        if rec.ok and rec.protocol == protocol and rec.model is not None:
+            found[(rec.method, rec.dataset)] = rec
+    return found
+
+
+def check_outputs(out: Any, methods: Sequence[str], *, overwrite: bool = False,
+                  resume: bool = False) -> Path:
     """Refuse, before any pair runs, an output folder the results cannot be written to.
+
+    With ``resume``, a folder holding a benchmark manifest may be non-empty, but not hold
+    files the manifest does not list (they would be removed) unless ``overwrite``.
 
     Raises
     ------
@@ -368,30 +535,81 @@ def check_outputs(out: Any, methods: Sequence[str], *, overwrite: bool = False) 
         See :func:`stableds.io.check_output_folder` and :func:`stableds.io.check_writable`
         (a non-empty folder without ``overwrite``, a file in the folder's place, a folder
         that cannot be written, a folder in a result file's place).
+    ValueError
+        ``resume`` on a non-empty folder that is not a benchmark folder.
     """
     from ..io import check_output_folder, check_writable
 
-    out = check_output_folder(out, overwrite)
-    for name in (*RESULT_FILES, *(field_figure_name(m) for m in methods)):
-        check_writable(out / name, overwrite)
+    if resume and not overwrite:
+        out = check_output_folder(out, True)
+        manifest = read_manifest(out)
+        present = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+        if present and manifest is None:
+            raise FileExistsError(f"{out} has no {MANIFEST}, so it is not a benchmark folder "
+                                  "to resume; choose another folder, or pass overwrite=True "
+                                  "to replace its content.")
+        listed = {f.get("name") for f in (manifest or {}).get("files", [])
+                  if isinstance(f, dict)} | {MANIFEST}
+        extra = sorted(present - listed)
+        if extra:
+            raise FileExistsError(f"{out} holds files its {MANIFEST} does not list "
+                                  f"({', '.join(extra[:3])}{', ...' if len(extra) > 3 else ''}),"
+                                  " which resuming would remove; move them, or pass "
+                                  "overwrite=True.")
+    else:
+        out = check_output_folder(out, overwrite)
+    for name in (*RESULT_FILES, MANIFEST, *(field_figure_name(m) for m in methods)):
+        check_writable(out / name, overwrite or resume)
     return out
 
 
 def write_outputs(records: Sequence[BenchRecord], out: Any, *, command: str, protocol: str,
-                  overwrite: bool = False) -> list[str]:
-    """Write ``results.json``, ``results.md`` and the figures into folder ``out``."""
-    import json
+                  overwrite: bool = False, resume: bool = False,
+                  stage: Any = None) -> list[str]:
+    """Write ``results.json``, ``results.md``, the figures, the cells and ``manifest.json``
+    into a staging folder, then move it into ``out``'s place (module docstring).
 
-    from ..io import check_output_folder, save_figure, write_text
+    Parameters
+    ----------
+    stage : path-like, optional
+        The staging folder the run saved its cells into (default: a fresh one).
+    overwrite, resume
+        As :func:`check_outputs` (either lets the content of an existing ``out`` be replaced).
+
+    Returns
+    -------
+    list of str
+        The names of the files written at the top of ``out``.
+
+    Raises
+    ------
+    WriteError
+        A file or the final move failed; ``out`` keeps its previous content.
+    """
+    from ..io import (
+        commit_folder,
+        figure_bytes,
+        sha256_file,
+        staging_folder,
+        write_bytes,
+        write_text,
+    )
     from ..plotting import plot_field_grid, plot_metric_boxes
 
-    out = check_output_folder(out, overwrite)
+    out = check_outputs(out, [], overwrite=overwrite, resume=resume)
+    stage = staging_folder(out) if stage is None else Path(stage)
+    wanted = {cell_file_name(r.method, r.dataset) for r in records}
+    for old in stage.rglob("*"):  # files of another try, cells of pairs not reported
+        if old.is_file() and old.relative_to(stage).as_posix() not in wanted:
+            old.unlink()
+    for r in records:
+        write_cell(stage, r)
     written = []
     doc = results_document(records, command=command, protocol=protocol)
-    written.append(write_text(out / "results.json", json.dumps(doc, indent=1),
-                              overwrite=overwrite).name)
-    written.append(write_text(out / "results.md", results_markdown(
-        records, command=command, protocol=protocol), overwrite=overwrite).name)
+    written.append(write_text(stage / "results.json", json.dumps(doc, indent=1),
+                              overwrite=True).name)
+    written.append(write_text(stage / "results.md", results_markdown(
+        records, command=command, protocol=protocol), overwrite=True).name)
     datasets = {r.dataset: None for r in records}
     for method in dict.fromkeys(r.method for r in records):
         panels = []
@@ -404,14 +622,24 @@ def write_outputs(records: Sequence[BenchRecord], out: Any, *, command: str, pro
                                demos))
         if panels:
             fig = plot_field_grid(panels, title=f"{method} ({protocol})")
-            written.append(save_figure(fig, out / field_figure_name(method), overwrite=overwrite,
-                                       dpi=90).name)
+            name = field_figure_name(method)
+            written.append(write_bytes(stage / name, figure_bytes(fig, name, dpi=90),
+                                       overwrite=True).name)
     values = {m: {meth: [r.metrics[m] for r in records if r.method == meth and r.ok
                          and r.metrics.get(m) is not None]
                   for meth in dict.fromkeys(r.method for r in records)}
               for m in METRIC_KEYS if m not in ("predict_us",)}
     values = {m: v for m, v in values.items() if any(len(x) for x in v.values())}
     if values:
-        written.append(save_figure(plot_metric_boxes(values), out / RESULT_FILES[2],
-                                   overwrite=overwrite, dpi=100).name)
+        written.append(write_bytes(stage / RESULT_FILES[2], figure_bytes(
+            plot_metric_boxes(values), RESULT_FILES[2], dpi=100), overwrite=True).name)
+    files = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_file())
+    manifest = {"format": BENCH_FORMAT, "version": 1, "command": command, "protocol": protocol,
+                "files": [{"name": f, "bytes": (stage / f).stat().st_size,
+                           "sha256": sha256_file(stage / f)} for f in files],
+                "cells": [{"method": r.method, "dataset": r.dataset, "ok": r.ok,
+                           "file": cell_file_name(r.method, r.dataset)} for r in records]}
+    written.append(write_text(stage / MANIFEST, json.dumps(manifest, indent=1),
+                              overwrite=True).name)
+    commit_folder(stage, out)
     return written

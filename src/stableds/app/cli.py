@@ -46,7 +46,10 @@ them, 'gen' trains on demos 1-4 and scores on the rest (5-7 for LASA). Metrics: 
 cosine dissimilarity, DTW distance, swept error area (2-D), Frechet distance, convergence from
 the demo starts and from a grid over the demos' box grown by 50% per side, fit time and
 single-point predict time. Seeds are fixed (random_state=0). Writes results.json, results.md,
-fields_<method>.png and metrics_boxplot.png. See benchmarks/PROTOCOL.md."""
+fields_<method>.png, metrics_boxplot.png, cells/ (one file per finished pair) and manifest.json
+(every file with its SHA-256). The folder is replaced as a whole when the run is complete, so
+an interrupted run leaves the previous results; --resume then keeps the pairs it finished (and
+the folder's own finished pairs) and computes the rest. See benchmarks/PROTOCOL.md."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -336,7 +339,7 @@ _EXAMPLES = "Examples: push@1.0:20,-15  hold@0.5+1.0  target@2+0:10,0"
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
-    from ..io import save_figure, save_rollout_csv
+    from ..io import figure_bytes, rollout_csv_text, write_files
     from ..plotting import plot_rollout
     from ..rollout import rollout
 
@@ -369,14 +372,18 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     _progress(f"simulating {len(starts)} start(s) with {method}, dt={dt} ...")
     result = rollout(model, starts, dt=dt, max_steps=args.max_steps, method=method,
                      perturbations=perturbations)
-    save_rollout_csv(result, out, overwrite=args.force)
+    # Both outputs are made in memory first and written as one (io.write_files): a figure
+    # that fails leaves no CSV, and a killed run leaves old or complete files.
+    outputs = [(out, rollout_csv_text(result).encode("utf-8"))]
+    if figure is not None:
+        fig = plot_rollout(result, model=model, events=perturbations,
+                           title=f"rollout of {type(model).__name__}")
+        outputs.append((figure, figure_bytes(fig, figure)))
+    write_files(outputs, overwrite=args.force)
     print(f"wrote {out}")
     for i, status in enumerate(result.status):
         print(f"start {i}: {status.value}, final distance {result.final_distance[i]:.4g}")
     if figure is not None:
-        fig = plot_rollout(result, model=model, events=perturbations,
-                           title=f"rollout of {type(model).__name__}")
-        save_figure(fig, figure, overwrite=args.force)
         print(f"wrote {figure}")
 
 
@@ -428,12 +435,20 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from ..io import check_output_folder
-    from .bench import check_methods, check_outputs, expand_datasets, run_benchmark, write_outputs
+    from ..io import check_output_folder, staging_folder
+    from .bench import (
+        check_methods,
+        check_outputs,
+        expand_datasets,
+        resumable_cells,
+        run_benchmark,
+        write_cell,
+        write_outputs,
+    )
 
-    out = check_output_folder(args.output, args.force)
+    out = check_output_folder(args.output, args.force or args.resume)
     methods = check_methods([m.strip() for m in args.methods.split(",") if m.strip()])
-    check_outputs(out, methods, overwrite=args.force)
+    check_outputs(out, methods, overwrite=args.force, resume=args.resume)
     datasets = expand_datasets([d.strip() for d in args.datasets.split(",") if d.strip()])
     if args.jobs < 1:
         raise ValueError(f"--jobs must be a positive integer; got {args.jobs}.")
@@ -447,11 +462,17 @@ def cmd_bench(args: argparse.Namespace) -> None:
         _progress(f"[{'#' * filled}{'.' * (30 - filled)}] {done}/{total} {label} "
                   f"({time.perf_counter() - t0:.0f} s)")
 
+    # Finished pairs are saved into the staging folder as they come (--resume reads them).
+    stage = staging_folder(out, keep=args.resume)
+    done = resumable_cells(out, stage, args.protocol) if args.resume else {}
+    if done:
+        _progress(f"resuming: {len(done)} finished pair(s) kept")
     records = run_benchmark(methods, datasets, protocol=args.protocol, jobs=args.jobs,
-                            scheduler=args.scheduler, progress=bar)
+                            scheduler=args.scheduler, progress=bar, done=done,
+                            on_record=lambda rec: write_cell(stage, rec))
     command = "stableds " + " ".join(args.argv)
     files = write_outputs(records, out, command=command, protocol=args.protocol,
-                          overwrite=args.force)
+                          overwrite=args.force, resume=args.resume, stage=stage)
     failed = sum(not r.ok for r in records)
     warned = [r for r in records if r.warnings]
     if warned:
@@ -575,7 +596,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address tcp://host:port (needs stableds[dask])")
     p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--force", action="store_true", help="overwrite an existing folder's files")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing folder's whole content")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished pairs of the folder's manifest (or of an interrupted "
+                        "run) and compute the rest")
 
     p = add("demo", cmd_demo, "the main job on the built-in 3-D set: fit, evaluate, plot")
     p.add_argument("-o", "--output", default="stableds-demo", help="output folder")
@@ -624,7 +649,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         logger.addHandler(handler)
         logger.setLevel(logging.INFO)
     try:
-        args.func(args)
+        from ..io import Limits, use_limits
+
+        with use_limits(Limits.from_env(os.environ)):  # STABLEDS_MAX_* (see stableds.io)
+            args.func(args)
     except (StableDSError, ValueError, TypeError, OSError, KeyError, ImportError) as exc:
         if os.environ.get("STABLEDS_DEBUG"):
             raise

@@ -64,11 +64,30 @@ Quaternions are (w, x, y, z), as in :mod:`stableds.math.quaternion`; a pose row 
 
 Keyword arguments of :func:`load_demos` take precedence over values stored in the file; ``dt``
 is only used where the file has no time stamps.
+
+Limits
+------
+Every source is checked against :class:`stableds.io.Limits` (keyword ``limits=``, default
+:func:`stableds.io.current_limits`; the command line reads ``STABLEDS_MAX_*`` environment
+variables) before anything large is allocated:
+
+* ``max_file_bytes`` (1 GiB): the size of a path (from ``stat``), of bytes, or of what a file
+  object's ``read`` returns (at most ``max_file_bytes + 1`` bytes are read).
+* ``max_elements`` (10⁸): the shape in a ``.npy`` header, and in the header of every ``.npz``
+  member, before its data is read (a header that claims 10¹¹ rows is refused at once); the
+  cells of a CSV.
+* ``max_inflated_bytes`` (1 GiB): the sum of an ``.npz`` archive's uncompressed member sizes,
+  read from the zip directory before any member is inflated (a zip bomb is refused at once);
+  a member that inflates to more than its directory entry claims is refused while it is read.
+
+:func:`check_archive` and :func:`check_npy_header` are the checks, usable on any bytes (e.g. an
+upload).
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
 import re
 import warnings
@@ -86,10 +105,11 @@ from scipy.io.matlab import MatReadError, mat_struct
 from .._validation import check_option
 from ..demos import MIN_SAMPLES, VELOCITY_METHODS, Demonstrations
 from ..exceptions import DataError
-from ..io import read_bytes
+from ..io import Limits, check_file_size, current_limits, limit_error, read_bytes
 from ..pose import PoseDemonstrations
 
-__all__ = ["load_demos", "read_raw", "RawData", "KINDS", "SUPPORTED_EXTENSIONS",
+__all__ = ["load_demos", "read_raw", "check_archive", "check_npy_header", "read_npz_member",
+           "RawData", "KINDS", "SUPPORTED_EXTENSIONS",
            "POSE_EXTENSIONS", "POSE_COLUMNS", "VELOCITY_COLUMN_PATTERNS"]
 
 KINDS = ("position", "pose")
@@ -141,6 +161,7 @@ class _Source:
     stem: str
     format: str
     data: bytes
+    limits: Limits = field(default_factory=current_limits)
 
 
 @dataclass(frozen=True)
@@ -157,7 +178,8 @@ class _RawDemos:
 
 def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
                velocity_method: str = "forward", kind: str = "position",
-               format: str | None = None, name: str | None = None) -> Any:
+               format: str | None = None, name: str | None = None,
+               limits: Limits | None = None) -> Any:
     """Read demonstrations from a ``.csv``, ``.npy``, ``.npz`` or ``.mat`` file.
 
     The accepted layouts are described in the module docstring.
@@ -187,6 +209,9 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     name : str, optional
         Name of the demonstrations and of the file in messages; default: the path (or the file
         object's ``name``), the demonstrations named after its stem.
+    limits : stableds.io.Limits, optional
+        Caps on the file size, array elements and ``.npz`` inflation (module docstring,
+        "Limits"); default :func:`stableds.io.current_limits`.
 
     Returns
     -------
@@ -206,11 +231,13 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
         NaN/inf values or cells that are not numbers, demos of different dimension, a demo with
         fewer than 3 points, a CSV without a ``demo`` column or without position columns. The
         message names the file.
+    LimitError
+        A cap of ``limits`` is exceeded (a subclass of DataError).
     """
     check_option(velocity_method, "velocity_method", VELOCITY_METHODS)
     kind = check_option(kind, "kind", KINDS)
     src = _open(source, format, name, POSE_EXTENSIONS if kind == "pose" else SUPPORTED_EXTENSIONS,
-                " for pose demonstrations" if kind == "pose" else "")
+                " for pose demonstrations" if kind == "pose" else "", limits)
     raw = _parse(src)
     if kind == "pose":
         return _pose_demos(raw, src.stem, dt=dt, attractor=attractor,
@@ -227,12 +254,13 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     return replace(demos, metadata={"source": raw.source, "layout": found.layout})
 
 
-def read_raw(source: Any, *, format: str | None = None, name: str | None = None) -> RawData:
+def read_raw(source: Any, *, format: str | None = None, name: str | None = None,
+             limits: Limits | None = None) -> RawData:
     """The named columns (CSV) or arrays (NumPy, MATLAB) of a file, not yet interpreted.
 
     Parameters
     ----------
-    source, format, name
+    source, format, name, limits
         As in :func:`load_demos`.
 
     Returns
@@ -247,20 +275,23 @@ def read_raw(source: Any, *, format: str | None = None, name: str | None = None)
         Unknown format, empty, unreadable or corrupt file, a CSV cell that is not a number, a
         CSV row with the wrong number of fields, NumPy object arrays.
     """
-    return _parse(_open(source, format, name, SUPPORTED_EXTENSIONS, ""))
+    return _parse(_open(source, format, name, SUPPORTED_EXTENSIONS, "", limits))
 
 
 # -- sources -----------------------------------------------------------------------------------
 def _open(source: Any, format: str | None, name: str | None, formats: tuple[str, ...],
-          what: str) -> _Source:
-    """Label, stem, format and bytes of a path, bytes or a file object."""
+          what: str, limits: Limits | None = None) -> _Source:
+    """Label, stem, format and bytes of a path, bytes or a file object (size-checked)."""
+    lim = current_limits(limits)
     if isinstance(source, (str, os.PathLike)):
-        path, data = read_bytes(source, what="data file")
+        path, data = read_bytes(source, what="data file", limits=lim)
         label = name if name is not None else str(path)
     elif isinstance(source, (bytes, bytearray, memoryview)):
-        data, label = bytes(source), name if name is not None else _UNNAMED[0]
+        label = name if name is not None else _UNNAMED[0]
+        check_file_size(len(source), label=label, limits=lim)
+        data = bytes(source)
     elif callable(getattr(source, "read", None)):
-        data = source.read()
+        data = source.read(lim.max_file_bytes + 1)
         if isinstance(data, str):
             data = data.encode("utf-8")
         if not isinstance(data, bytes):
@@ -268,6 +299,7 @@ def _open(source: Any, format: str | None, name: str | None, formats: tuple[str,
                             f"{type(data).__name__}.")
         own = getattr(source, "name", None)
         label = name if name is not None else own if isinstance(own, str) else _UNNAMED[1]
+        check_file_size(len(data), label=label, limits=lim)
     else:
         raise TypeError("source must be a path (str or os.PathLike), bytes or a file object; got "
                         f"{type(source).__name__}.")
@@ -281,7 +313,7 @@ def _open(source: Any, format: str | None, name: str | None, formats: tuple[str,
     if not data:
         raise DataError(f"{label}: the file is empty (0 bytes); write the demonstrations to it.")
     stem = "demos" if label in _UNNAMED else Path(label).stem or "demos"
-    return _Source(label, stem, suffix.lower().lstrip("."), data)
+    return _Source(label, stem, suffix.lower().lstrip("."), data, lim)
 
 
 def _parse(src: _Source) -> RawData:
@@ -314,6 +346,11 @@ def _scalar(label: str, value: Any, what: str) -> float:
 # -- CSV reader --------------------------------------------------------------------------------
 def _read_csv(src: _Source) -> RawData:
     label = src.label
+    cap = src.limits.max_elements
+    cells = src.data.count(b",") + src.data.count(b"\n") + 1  # an upper bound, counted in C
+    if cells > cap:
+        raise limit_error(label, "the number of CSV cells (commas + lines)", cells,
+                          "max_elements", cap)
     try:
         text = src.data.decode("utf-8-sig")
         comments: list[tuple[int, list[str]]] = []
@@ -756,9 +793,121 @@ def _object_array_error(label: str, what: str) -> DataError:
     )
 
 
+def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
+                     limits: Limits | None = None) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype from a ``.npy`` header, refused before any data is read if the shape
+    holds more than ``limits.max_elements`` numbers.
+
+    Parameters
+    ----------
+    data : bytes or binary file object
+        The ``.npy`` content, or a file positioned at its start (only the header is read).
+
+    Raises
+    ------
+    DataError
+        Not a ``.npy`` header.
+    LimitError
+        The header claims more than ``limits.max_elements`` elements.
+    """
+    fh = BytesIO(data) if isinstance(data, (bytes, bytearray, memoryview)) else data
+    try:
+        version = np.lib.format.read_magic(fh)
+        reader = {(1, 0): np.lib.format.read_array_header_1_0,
+                  (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+        if reader is None:
+            header = np.lib.format._read_array_header(fh, version)  # 3.0: utf-8 names
+        else:
+            header = reader(fh)
+        shape, _, dtype = header
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as exc:
+        raise _unreadable(label, "a NumPy .npy file", exc) from None
+    cap = current_limits(limits).max_elements
+    n = math.prod(int(k) for k in shape)
+    if n > cap:
+        raise limit_error(label, f"the array shape {tuple(shape)} (elements)", n,
+                          "max_elements", cap)
+    return tuple(shape), dtype
+
+
+def check_archive(data: bytes, *, label: str = "<bytes>", limits: Limits | None = None
+                  ) -> zipfile.ZipFile:
+    """Open a zip (``.npz``) archive after checking its directory: the sum of the members'
+    uncompressed sizes must be at most ``limits.max_inflated_bytes``. Nothing is inflated.
+
+    Returns
+    -------
+    zipfile.ZipFile
+        The open archive (members are read with :func:`read_npz_member`).
+
+    Raises
+    ------
+    DataError
+        Not a zip archive.
+    LimitError
+        The members inflate to more than ``limits.max_inflated_bytes``.
+    """
+    lim = current_limits(limits)
+    try:
+        archive = zipfile.ZipFile(BytesIO(data))
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise _unreadable(label, "a NumPy .npz archive", exc) from None
+    inflated = sum(info.file_size for info in archive.infolist())
+    if inflated > lim.max_inflated_bytes:
+        archive.close()
+        raise limit_error(label, f"the archive's inflated size ({len(archive.infolist())} "
+                          f"member(s), {len(data):,} bytes compressed)", inflated,
+                          "max_inflated_bytes", lim.max_inflated_bytes, "bytes")
+    return archive
+
+
+class _BoundedReader:
+    """A member of a zip archive read through a byte budget (its directory size), so that a
+    member whose stream inflates beyond what the directory claims is stopped."""
+
+    def __init__(self, fh: Any, budget: int, label: str) -> None:
+        self._fh, self._left, self._label = fh, budget, label
+
+    def read(self, n: int = -1) -> bytes:
+        want = self._left + 1 if n is None or n < 0 else min(n, self._left + 1)
+        chunk = self._fh.read(want)
+        self._left -= len(chunk)
+        if self._left < 0:
+            raise DataError(f"{self._label} inflates to more than its zip directory says; the "
+                            "archive is corrupt or hostile and is refused.")
+        return chunk
+
+    def readinto(self, buffer: Any) -> int:
+        chunk = self.read(len(memoryview(buffer).cast("B")))
+        memoryview(buffer).cast("B")[:len(chunk)] = chunk
+        return len(chunk)
+
+
+def read_npz_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, *, label: str,
+                    limits: Limits | None = None) -> np.ndarray:
+    """One ``.npy`` member of an archive opened by :func:`check_archive`: its header checked
+    by :func:`check_npy_header` before the data is read, the data read within the directory's
+    size, no pickle.
+
+    Raises
+    ------
+    DataError, LimitError
+    """
+    what = f"{label}: member {info.filename!r}"
+    with archive.open(info) as raw:
+        fh = _BoundedReader(raw, info.file_size, what)
+        shape, dtype = check_npy_header(fh, label=what, limits=limits)
+        if dtype.hasobject:
+            raise _object_array_error(label, f"key {info.filename.removesuffix('.npy')!r}")
+        with archive.open(info) as again:
+            return np.lib.format.read_array(_BoundedReader(again, info.file_size, what),
+                                            allow_pickle=False)
+
+
 def _read_npy(src: _Source) -> RawData:
     kind = "a NumPy .npy file"
     _magic(src, _NPY_MAGIC, kind)
+    check_npy_header(src.data, label=src.label, limits=src.limits)
     try:
         arr = np.load(BytesIO(src.data), allow_pickle=False)
     except ValueError as exc:
@@ -773,24 +922,25 @@ def _read_npy(src: _Source) -> RawData:
 def _read_npz(src: _Source) -> RawData:
     kind = "a NumPy .npz archive"
     _magic(src, _ZIP_MAGIC, kind)
-    try:
-        with np.load(BytesIO(src.data), allow_pickle=False) as npz:
-            arrays = {key: _npz_array(src.label, npz, key) for key in npz.files}
-    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise _unreadable(src.label, kind, exc) from None
+    arrays = {}
+    with check_archive(src.data, label=src.label, limits=src.limits) as archive:
+        for info in archive.infolist():
+            key = info.filename.removesuffix(".npy")
+            try:
+                arr = read_npz_member(archive, info, label=src.label, limits=src.limits)
+            except ValueError as exc:
+                if isinstance(exc, DataError):
+                    raise
+                if "Object arrays" in str(exc):
+                    raise _object_array_error(src.label, f"key {key!r}") from None
+                raise _unreadable(src.label, kind, exc) from None
+            except (OSError, EOFError, zipfile.BadZipFile, zlib.error,
+                    NotImplementedError) as exc:
+                raise _unreadable(src.label, kind, exc) from None
+            arrays[key] = _numeric(src.label, arr, f"key {key!r}")
     if not arrays:
         raise DataError(f"{src.label}: the archive holds no arrays; save at least one array.")
     return RawData(src.label, "npz", arrays)
-
-
-def _npz_array(label: str, npz: Any, key: str) -> np.ndarray:
-    try:
-        arr = npz[key]
-    except ValueError as exc:
-        if "Object arrays" in str(exc):
-            raise _object_array_error(label, f"key {key!r}") from None
-        raise _unreadable(label, "a NumPy .npz archive", exc) from None
-    return _numeric(label, arr, f"key {key!r}")
 
 
 # -- MATLAB reader -----------------------------------------------------------------------------

@@ -357,6 +357,60 @@ def state_array(model: Any, name: str, *, ndim: int | None = None,
     return arr
 
 
+#: Stored weights must sum to 1 within this (they are written with full float precision).
+WEIGHTS_ATOL = 1e-6
+#: A stored symmetric matrix S may differ from Sᵀ by this fraction of its largest entry.
+SYMMETRY_RTOL = 1e-9
+
+
+def check_weights_field(model: Any, name: str) -> np.ndarray:
+    """A loaded field of mixture weights: K ≥ 1 values ≥ 0 summing to 1 (within
+    :data:`WEIGHTS_ATOL`).
+
+    Raises
+    ------
+    ModelFileError
+        Naming the field and the values found.
+    """
+    w = state_array(model, name, ndim=1)
+    if w.size == 0 or np.any(w < 0) or abs(float(w.sum()) - 1.0) > WEIGHTS_ATOL:
+        raise ModelFileError(
+            f"{type(model).__name__} field {name!r} must be K ≥ 1 non-negative weights summing "
+            f"to 1; got {np.array2string(w, precision=3, threshold=12)} (sum "
+            f"{float(w.sum()):.6g}). The file was edited or is corrupted.")
+    return w
+
+
+def check_spd_field(model: Any, name: str) -> np.ndarray:
+    """A loaded field of symmetric positive-definite matrices, shape (..., d, d): symmetric
+    within :data:`SYMMETRY_RTOL` of each matrix's largest entry, and with a Cholesky factor.
+
+    Raises
+    ------
+    ModelFileError
+        Naming the field and the first matrix that fails.
+    """
+    S = np.asarray(getattr(model, name), dtype=float)
+    what = f"{type(model).__name__} field {name!r}"
+    if S.ndim < 2 or S.shape[-1] != S.shape[-2]:
+        raise ModelFileError(f"{what} must hold square matrices; got shape {S.shape}.")
+    flat = S.reshape(-1, *S.shape[-2:])
+    scale = np.abs(flat).max(axis=(1, 2))
+    asym = np.abs(flat - np.swapaxes(flat, 1, 2)).max(axis=(1, 2))
+    bad = np.flatnonzero(asym > SYMMETRY_RTOL * scale)
+    if bad.size:
+        raise ModelFileError(f"{what} must hold symmetric matrices; matrix {int(bad[0])} differs "
+                             f"from its transpose by {asym[bad[0]]:.3g}. The file was edited or "
+                             "is corrupted.")
+    for k, matrix in enumerate(flat):
+        try:
+            np.linalg.cholesky(matrix)
+        except np.linalg.LinAlgError:
+            raise ModelFileError(f"{what} holds a matrix that is not positive definite (matrix "
+                                 f"{k}). The file was edited or is corrupted.") from None
+    return S
+
+
 def _training_data(demos: Any, X_dot: Any, attractor: Any
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None]:
     if isinstance(demos, Demonstrations):
@@ -439,18 +493,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         for name, shape in (("means_", (K, d)), ("covariances_", (K, d, d)), ("A_", (K, d, d)),
                             ("b_", (K, d))):
             state_array(self, name, shape=shape)
-        what = f"{type(self).__name__} field"
-        if K == 0 or np.any(self.weights_ < 0) or abs(float(self.weights_.sum()) - 1.0) > 1e-6:
-            raise ModelFileError(f"{what} 'weights_' must be K ≥ 1 non-negative weights summing "
-                                 f"to 1; got {np.array2string(self.weights_, precision=3)}.")
-        cov = self.covariances_
-        if not np.allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-10, atol=0.0):
-            raise ModelFileError(f"{what} 'covariances_' must be symmetric matrices.")
-        try:
-            np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise ModelFileError(f"{what} 'covariances_' holds a matrix that is not positive "
-                                 "definite. The file was edited or is corrupted.") from None
+        check_weights_field(self, "weights_")
+        check_spd_field(self, "covariances_")
 
     def _after_load(self) -> None:
         for name in self._state_attributes:

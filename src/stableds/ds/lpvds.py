@@ -24,7 +24,7 @@ from .._validation import (
     check_positive_int,
 )
 from ..demos import Demonstrations
-from ..exceptions import DataError
+from ..exceptions import DataError, ModelFileError
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
 from ..mixture import fit_clustering
 from ..mixture.gmm import CRITERIA
@@ -32,6 +32,7 @@ from ..optim.lpv import LPV_CONSTRAINTS, data_scales, learn_lpv_parameters
 from .base import (
     LinearMixtureDS,
     check_convergent_data,
+    check_spd_field,
     duration_margin,
     mixture_cache,
     mixture_gamma,
@@ -171,7 +172,11 @@ class LPVDS(LinearMixtureDS):
         check_option(self.constraint, "constraint", LPV_CONSTRAINTS)
         d = self.attractor_.shape[0]
         state_array(self, "P_", shape=(d, d))
-        state_array(self, "margin_", shape=())
+        check_spd_field(self, "P_")
+        margin = float(state_array(self, "margin_", shape=()))
+        if margin < 0:
+            raise ModelFileError(f"LPVDS field 'margin_' must be ≥ 0; got {margin!r}. The file "
+                                 "was edited or is corrupted.")
 
     def stability_certificate(self) -> StabilityCertificate:
         """QLF / P-QLF conditions recomputed from A_, b_, attractor_, P_ with numpy.

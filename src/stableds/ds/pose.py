@@ -16,6 +16,7 @@ import numpy as np
 from .._validation import check_is_fitted, check_positive_float
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
+from .base import DynamicalSystem
 from .learners import fit_certified, learner_spec, make_learner, point_function
 from .quaternion import QuaternionDS, _PoseDataDS
 from .spaces import PoseSpace
@@ -131,6 +132,11 @@ class PoseDS(_PoseDataDS):
         orientation = QuaternionDS(learner=self.orientation_learner)
         orientation.fit(*orientation_args, attractor=target[3:])
         self._set_parts(target, position=position, orientation=orientation)
+
+    def _part_target(self, name: str) -> tuple[type[DynamicalSystem] | None, np.ndarray]:
+        if name == "position":
+            return None, np.asarray(self.attractor_[:3])
+        return QuaternionDS, np.asarray(self.attractor_[3:])
 
     def _after_load(self) -> None:
         super()._after_load()

@@ -39,11 +39,11 @@ import numpy as np
 
 from .._validation import as_float_array, as_points, check_is_fitted
 from ..demos import Demonstrations
-from ..exceptions import DataError
+from ..exceptions import DataError, ModelFileError
 from ..math import quaternion as quat
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
-from .base import DynamicalSystem
+from .base import DynamicalSystem, model_class, state_array
 from .learners import fit_certified, learner_spec, make_learner, point_function
 from .spaces import QuaternionSpace
 
@@ -54,6 +54,8 @@ __all__ = ["QuaternionDS", "DEFAULT_ORIENTATION_LEARNER"]
 #: locus.
 DEFAULT_ORIENTATION_LEARNER = "lpvds-qlf"
 _ZERO_NORM = 1e-12
+#: A stored target quaternion may differ from unit norm by this much (fit normalizes it).
+QUATERNION_NORM_TOL = 1e-6
 
 
 def _check_quaternions(Q: np.ndarray, name: str) -> None:
@@ -149,6 +151,49 @@ class _PoseDataDS(DynamicalSystem):
             setattr(self, f"{name}_state_", model.to_dict())
         self._after_load()
 
+    def _part_target(self, name: str) -> tuple[type[DynamicalSystem] | None, np.ndarray]:
+        """The class a nested part must be (None: any point model) and its attractor."""
+        raise NotImplementedError
+
+    def _check_state(self) -> None:
+        """The target ((m,) finite, unit quaternion) and every nested part: a dict that loads
+        as a model of the right kind (each validated by its own class), whose attractor is the
+        part of the target it drives."""
+        noun, m, fields = self._state
+        name = type(self).__name__
+        target = state_array(self, "attractor_", shape=(m,))
+        norm = float(np.linalg.norm(target[-4:]))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+            raise ModelFileError(f"{name} field 'attractor_' must end with a unit quaternion "
+                                 f"(w, x, y, z); its norm is {norm:.6g}. The file was edited "
+                                 "or is corrupted.")
+        for part in self._parts:
+            field = f"{part}_state_"
+            state = getattr(self, field)
+            if not (isinstance(state, dict) and isinstance(state.get("class"), str)):
+                raise ModelFileError(f"{name} field {field!r} must be a model description "
+                                     "{'class', 'params', 'state'}; got "
+                                     f"{type(state).__name__}. The file was edited or is "
+                                     "corrupted.")
+            required, expected = self._part_target(part)
+            is_pose = issubclass(model_class(state["class"]), _PoseDataDS)
+            if (required is None and is_pose) or (
+                    required is not None and state["class"] != required.__name__):
+                want = required.__name__ if required is not None else "a point model"
+                raise ModelFileError(f"{name} field {field!r} holds a {state['class']}; it "
+                                     f"must be {want}. The file was edited or is corrupted.")
+            try:
+                model = DynamicalSystem.from_dict(state)
+            except ModelFileError as exc:
+                raise ModelFileError(f"{name} field {field!r}: {exc}") from None
+            got = np.asarray(model.attractor_, dtype=float)
+            if got.shape != expected.shape or not np.allclose(got, expected, rtol=1e-9,
+                                                              atol=1e-9):
+                raise ModelFileError(f"{name} field {field!r}: its attractor {got} must be "
+                                     f"{expected} (the part of the target it drives). The "
+                                     "file was edited or is corrupted.")
+            setattr(self, f"{part}_", model)
+
     def _after_load(self) -> None:
         self.attractor_ = np.asarray(self.attractor_, dtype=float)
         for name in self._parts:
@@ -222,6 +267,9 @@ class QuaternionDS(_PoseDataDS):
         self._R = quat.to_matrix(q)
         self._f = self.learner_._predict
         self._fast = _FastOrientation(q, self._R, self.learner_)
+
+    def _part_target(self, name: str) -> tuple[type[DynamicalSystem] | None, np.ndarray]:
+        return None, np.zeros(3)  # the tangent-space learner: any point model, attractor u = 0
 
     def to_dict(self) -> dict[str, Any]:
         data = super().to_dict()

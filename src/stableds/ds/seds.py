@@ -38,6 +38,7 @@ from ..optim.seds import (
 from .base import (
     LinearMixtureDS,
     check_convergent_data,
+    check_spd_field,
     duration_margin,
     mixture_cache,
     mixture_velocity,
@@ -392,6 +393,25 @@ class SEDS(LinearMixtureDS):
         if float(self.margin_) <= 0 or np.any(self.margins_ < float(self.margin_)):
             raise ModelFileError(f"SEDS field 'margin_' must be > 0 and no larger than any of "
                                  f"'margins_'; got {float(self.margin_)!r}.")
+        K, d = self.means_.shape
+        state_array(self, "joint_means_", shape=(K, 2 * d))
+        state_array(self, "joint_covariances_", shape=(K, 2 * d, 2 * d))
+        check_spd_field(self, "joint_covariances_")
+        state_array(self, "objective_value_", shape=())
+        for name in ("far_field_", "converged_"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ModelFileError(f"SEDS field {name!r} must be true or false; got "
+                                     f"{getattr(self, name)!r}.")
+        n_iter = self.n_iter_
+        if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
+            raise ModelFileError(f"SEDS field 'n_iter_' must be a non-negative integer; got "
+                                 f"{n_iter!r}.")
+        scores = self.bic_scores_
+        if not isinstance(scores, dict) or not all(
+                str(k).isdigit() and isinstance(v, (int, float)) and not isinstance(v, bool)
+                for k, v in scores.items()):
+            raise ModelFileError("SEDS field 'bic_scores_' must map component counts to "
+                                 f"numbers; got {str(scores)[:60]!r}.")
 
     def _after_load(self) -> None:
         super()._after_load()
