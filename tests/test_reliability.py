@@ -601,3 +601,25 @@ def test_kill_9_while_writing_leaves_old_or_complete_files(command, gmr_file, tm
     check()
     for name in leftovers(tmp_path):
         assert name.startswith(".") and name.endswith(TEMP_MARK)
+
+
+def test_mat_variables_are_capped_before_loadmat(tmp_path, monkeypatch):
+    import scipy.io
+
+    import stableds.data.loaders as loaders
+
+    packed, plain = tmp_path / "packed.mat", tmp_path / "plain.mat"
+    scipy.io.savemat(packed, {"data": np.zeros((1000, 1000))}, do_compression=True)
+    scipy.io.savemat(plain, {"data": np.zeros((400, 400))})
+    assert packed.stat().st_size < 20_000  # 8 MB of zeros inflated
+
+    def no_loadmat(*_a, **_k):
+        raise AssertionError("loadmat ran before the inflated size was checked")
+
+    monkeypatch.setattr(loaders, "loadmat", no_loadmat)
+    for path in (packed, plain):
+        with pytest.raises(LimitError, match="inflated size of the variables .* above the limit "
+                                             r"of 1\.0 MiB"):
+            read_raw(path, limits=Limits(max_inflated_bytes=1 << 20))
+    monkeypatch.undo()
+    assert read_raw(packed).fields["data"].shape == (1000, 1000)

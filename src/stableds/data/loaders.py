@@ -79,6 +79,8 @@ variables) before anything large is allocated:
 * ``max_inflated_bytes`` (1 GiB): the sum of an ``.npz`` archive's uncompressed member sizes,
   read from the zip directory before any member is inflated (a zip bomb is refused at once);
   a member that inflates to more than its directory entry claims is refused while it is read.
+  For a MATLAB v5 ``.mat`` file, the sum of its variables' sizes, compressed ones inflated
+  into a counter (stopped past the cap) before :func:`scipy.io.loadmat` reads the file.
 
 :func:`check_archive` and :func:`check_npy_header` are the checks, usable on any bytes (e.g. an
 upload).
@@ -90,6 +92,7 @@ import csv
 import math
 import os
 import re
+import struct
 import warnings
 import zipfile
 import zlib
@@ -944,7 +947,49 @@ def _read_npz(src: _Source) -> RawData:
 
 
 # -- MATLAB reader -----------------------------------------------------------------------------
+_MI_COMPRESSED = 15  # MATLAB v5 data element type of a zlib-compressed variable
+
+
+def _inflated_size(body: bytes, budget: int) -> int:
+    """Bytes a zlib stream inflates to, counted in 4 MiB pieces and stopped past ``budget``
+    (nothing is kept)."""
+    inflater, total, rest = zlib.decompressobj(), 0, body
+    try:
+        while rest and total <= budget and not inflater.eof:
+            total += len(inflater.decompress(rest, 1 << 22))
+            rest = inflater.unconsumed_tail
+    except zlib.error:
+        pass  # a corrupt stream: loadmat reports it
+    return total
+
+
+def _check_mat(src: _Source) -> None:
+    """Refuse a MATLAB v5 file whose variables inflate beyond ``max_inflated_bytes``: the
+    top-level data elements are walked and compressed ones inflated into a counter only."""
+    data, cap = src.data, src.limits.max_inflated_bytes
+    order = {b"IM": "<", b"MI": ">"}.get(data[126:128]) if len(data) >= 128 else None
+    if order is None:
+        return  # not v5 (v4 has no compression): loadmat decides
+    pos, inflated = 128, 0
+    while pos + 8 <= len(data):
+        mtype, nbytes = struct.unpack(order + "II", data[pos:pos + 8])
+        if mtype >> 16:  # a small element: type and size in 4 bytes, data in the other 4
+            pos += 8
+            continue
+        if mtype == _MI_COMPRESSED:
+            inflated += _inflated_size(data[pos + 8:pos + 8 + nbytes], cap - inflated)
+            pos += 8 + nbytes
+        else:
+            inflated += nbytes
+            pos += 8 + nbytes + (-nbytes) % 8
+        if inflated > cap:
+            raise limit_error(src.label, "the inflated size of the variables (counted until "
+                              "past the limit)", inflated,
+                              "max_inflated_bytes", cap, "bytes")
+
+
 def _read_mat(src: _Source) -> RawData:
+    _check_mat(src)
     try:
         mat = loadmat(BytesIO(src.data), squeeze_me=False, struct_as_record=False)
     except NotImplementedError as exc:
