@@ -216,7 +216,7 @@ def huge_mixture_doc(K: int, d: int = 2) -> str:
 
 
 def test_component_and_dimension_caps(tmp_path, capsys):
-    text = huge_mixture_doc(100_000)
+    text = huge_mixture_doc(100_000, d=1)
     with pytest.raises(LimitError, match=r"GMRDS field 'weights_'\).*number of components is "
                                          r"100,000, above the limit of 10,000"):
         model_from_json(text)
@@ -450,47 +450,55 @@ def _manifest_ok(folder: Path) -> dict:
     return doc
 
 
-def test_bench_force_replaces_the_folder_and_resume_keeps_finished_cells(tmp_path, capsys,
+def test_bench_force_replaces_the_folder_and_resume_keeps_finished_cells(gmr, tmp_path, capsys,
                                                                          monkeypatch):
+    """The folder mechanics, with a fast stand-in for the pairs (the kill -9 test below runs
+    real ones): --force with fewer methods leaves no file of the earlier methods; --resume
+    runs only the pairs whose cells are missing or damaged."""
     import stableds.app.bench as bench
 
+    calls = []
+
+    def fake_pair(method, dataset, protocol):
+        calls.append((method, dataset))
+        return bench.BenchRecord(method=method, dataset=dataset, protocol=protocol, ok=True,
+                                 metrics={"rmse": float(len(calls))}, n_components=3,
+                                 certificate_holds=False, model=gmr.to_dict())
+
+    monkeypatch.setattr(bench, "run_pair", fake_pair)
     out = tmp_path / "b"
     out.mkdir()
-    for stale in ("fields_seds.png", "results.md", "notes.txt"):
-        (out / stale).write_text("from an earlier run")
-    argv = ["bench", "--methods", "gmr", "--datasets", "builtin:spiral2d,builtin:sshape2d",
-            "-o", str(out)]
-    code, _, err = run(capsys, *argv)
+    (out / "notes.txt").write_text("not a benchmark file")
+    datasets = ["--datasets", "builtin:spiral2d,builtin:sshape2d", "-o", str(out)]
+    code, _, err = run(capsys, "bench", "--methods", "gmr,seds", *datasets)
     assert code == 2 and "already exists" in one_error_line(err)
-    code, _, err = run(capsys, *argv, "--resume")
+    code, _, err = run(capsys, "bench", "--methods", "gmr,seds", *datasets, "--resume")
     assert code == 2 and "no manifest.json" in one_error_line(err)
-    code, printed, err = run(capsys, *argv, "--force")
+    code, _, err = run(capsys, "bench", "--methods", "gmr,seds", *datasets, "--force")
     assert code == 0, err
-    doc = _manifest_ok(out)  # no stale file of the earlier run stays
-    assert not (out / "fields_seds.png").exists() and not (out / "notes.txt").exists()
+    assert (out / "fields_seds.png").is_file() and not (out / "notes.txt").exists()
+    assert len(calls) == 4
+    # --force with fewer methods: the whole folder is replaced, no seds file stays
+    argv = ["bench", "--methods", "gmr", *datasets]
+    code, _, err = run(capsys, *argv, "--force")
+    assert code == 0, err
+    doc = _manifest_ok(out)
+    assert not (out / "fields_seds.png").exists()
+    assert not any("seds" in p.name for p in out.rglob("*"))
     assert [(c["method"], c["dataset"], c["ok"]) for c in doc["cells"]] == [
         ("gmr", "builtin:spiral2d", True), ("gmr", "builtin:sshape2d", True)]
     assert leftovers(tmp_path) == []
     first = json.loads((out / "results.json").read_text())["records"]
-
-    # --resume: both cells are kept (no pair runs); the results are the same
-    def must_not_run(*_a, **_k):
-        raise AssertionError("a finished pair ran again")
-
-    monkeypatch.setattr(bench, "run_pair", must_not_run)
+    # --resume: both cells are kept (no pair runs), the results are the same
+    calls.clear()
     code, _, err = run(capsys, *argv, "--resume")
-    assert code == 0, err
+    assert code == 0 and calls == [], err
     _manifest_ok(out)
     assert json.loads((out / "results.json").read_text())["records"] == first
-    # a pair lost from the folder is computed again; the others are kept
-    monkeypatch.undo()
-    calls = []
-    real = bench.run_pair
-    monkeypatch.setattr(bench, "run_pair", lambda *a: calls.append(a) or real(*a))
+    # a damaged cell is computed again, the other kept
     (out / doc["cells"][0]["file"]).write_text("{truncated")
     code, _, err = run(capsys, *argv, "--resume")
-    assert code == 0, err
-    assert calls == [("gmr", "builtin:spiral2d", "repro")]
+    assert code == 0 and calls == [("gmr", "builtin:spiral2d")], err
     _manifest_ok(out)
     # --resume refuses to remove a file the manifest does not list
     (out / "mine.txt").write_text("keep me")
@@ -538,6 +546,7 @@ def fsync(fd):
         os.kill(os.getpid(), signal.SIGKILL)
     real(fd)
 os.fsync = fsync
+from stableds.app.cli import main
 sys.exit(main(sys.argv[2:]))
 """
 
@@ -566,6 +575,7 @@ state: dict = {}
 KILL_POINTS = {"fit": (1, 2), "simulate": (1, 2, 3), "bench": (1, 3, 6)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["fit", "simulate", "bench"])
 def test_kill_9_while_writing_leaves_old_or_complete_files(command, gmr_file, tmp_path):
     """Issue 19: kill -9 during fit / simulate / bench. A first run writes the old outputs;
@@ -583,6 +593,7 @@ def test_kill_9_while_writing_leaves_old_or_complete_files(command, gmr_file, tm
     for n in KILL_POINTS[command]:  # killed at the n-th fsync
         proc = subprocess.run([sys.executable, "-c", KILL_AT_FSYNC, str(n), *argv, "--force"],
                               env=_env(), capture_output=True, timeout=600)
+        assert proc.returncode in (0, -signal.SIGKILL), proc.stderr.decode()[-2000:]
         seen.add((proc.returncode, check()))
     assert (-signal.SIGKILL, "old") in seen or (-signal.SIGKILL, "old/old") in seen, seen
     rng = np.random.default_rng(19)

@@ -777,9 +777,8 @@ def _write_error(path: Path, exc: OSError, doing: str = "write") -> WriteError:
             errno.EACCES: "make the folder writable or choose another one",
             errno.EPERM: "make the folder writable or choose another one"}.get(
         exc.errno or -1, "check the folder and try again")
-    err = WriteError(f"cannot {doing} {path}: {reason}{f' ({name})' if name else ''}; "
-                     f"{hint}. Nothing was written.")
-    return err
+    return WriteError(f"cannot {doing} {path}: {reason}{f' ({name})' if name else ''}; "
+                      f"{hint}. Nothing was written.")
 
 
 def _fsync_folder(folder: Path) -> None:

@@ -500,7 +500,10 @@ def resumable_cells(out: Any, stage: Any, protocol: str) -> dict[tuple[str, str]
 
     out, stage = Path(out), Path(stage)
     found: dict[tuple[str, str], BenchRecord] = {}
-    manifest = read_manifest(out) if out.is_dir() else None
+    try:
+        manifest = read_manifest(out) if out.is_dir() else None
+    except ValueError:  # not a benchmark manifest (refused earlier unless overwrite)
+        manifest = None
     candidates: list[Path] = []
     if manifest is not None:
         digests = {f.get("name"): f.get("sha256") for f in manifest["files"]
