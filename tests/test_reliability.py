@@ -634,3 +634,28 @@ def test_mat_variables_are_capped_before_loadmat(tmp_path, monkeypatch):
             read_raw(path, limits=Limits(max_inflated_bytes=1 << 20))
     monkeypatch.undo()
     assert read_raw(packed).fields["data"].shape == (1000, 1000)
+
+
+def test_lpvds_yaml_imports_are_validated_like_model_files(tmp_path):
+    import yaml
+
+    from stableds.formats import export_lpvds_yaml, load_lpvds_yaml
+
+    path = export_lpvds_yaml(load(DATA / "lpvds_v1.json"), tmp_path / "m.yml")
+    doc = yaml.safe_load(path.read_text())
+    assert load_lpvds_yaml(path).n_components_ == doc["K"]
+    M = doc["M"]
+    cases = [("Sigma", 1, 5.0, "'covariances_' must hold symmetric matrices"),
+             ("Priors", 0, -0.5, "'weights_' must be K ≥ 1 non-negative weights")]
+    for key, index, value, message in cases:
+        bad = copy.deepcopy(doc)
+        bad[key][index] = value + (bad[key][index] if key == "Sigma" else 0.0)
+        path.write_text(yaml.safe_dump(bad))
+        with pytest.raises(ModelFileError, match=message):
+            load_lpvds_yaml(path)
+    bad = copy.deepcopy(doc)
+    bad["K"] = 20_000
+    path.write_text(yaml.safe_dump(bad))
+    with pytest.raises(LimitError, match="K \\(components\\) is 20,000, above the limit"):
+        load_lpvds_yaml(path)
+    assert M == 2

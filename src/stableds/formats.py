@@ -32,7 +32,7 @@ import yaml
 
 from .ds.lpvds import LPVDS, attractor_offsets
 from .exceptions import ModelFileError
-from .io import check_writable, read_bytes, write_text
+from .io import check_writable, current_limits, limit_error, read_bytes, write_text
 from .optim.lpv import LPV_CONSTRAINTS
 
 __all__ = ["lpvds_yaml_text", "export_lpvds_yaml", "load_lpvds_yaml", "REQUIRED_KEYS"]
@@ -153,6 +153,11 @@ def load_lpvds_yaml(path: str | Path) -> LPVDS:
     for key, val in (("K", K), ("M", M)):
         if isinstance(val, bool) or not isinstance(val, int) or val < 1:
             raise ModelFileError(f"{path}: {key} must be a positive integer; got {val!r}.")
+    limits = current_limits()
+    for key, val, field in (("K", K, "max_components"), ("M", M, "max_dims")):
+        if val > getattr(limits, field):
+            raise limit_error(str(path), f"{key} (components)" if key == "K" else
+                              f"{key} (dimensions)", val, field, getattr(limits, field))
     weights = _array(doc, "Priors", K, path, "K priors")
     means = _array(doc, "Mu", K * M, path, "M×K means, column-major").reshape(K, M)
     covs = _array(doc, "Sigma", K * M * M, path, "K M×M covariances, column-major")
@@ -173,9 +178,12 @@ def load_lpvds_yaml(path: str | Path) -> LPVDS:
     model = LPVDS(constraint=constraint)
     model.P_ = P
     model.margin_ = margin
-    try:
-        model._set_mixture(weights, means, covs, A, attractor_offsets(A, attractor), attractor)
-    except np.linalg.LinAlgError:
-        raise ModelFileError(f"{path}: a covariance in Sigma is not positive definite.") \
-            from None
+    (model.weights_, model.means_, model.covariances_, model.A_, model.b_,
+     model.attractor_) = (weights, means, covs, A, attractor_offsets(A, attractor), attractor)
+    try:  # every field validated as for a model file (the class's own checks)
+        model._check_state()
+    except ModelFileError as exc:
+        raise ModelFileError(f"{path}: {exc} (YAML keys: Priors = weights_, Mu = means_, "
+                             "Sigma = covariances_, A = A_, attractor = attractor_)") from None
+    model._after_load()
     return model
