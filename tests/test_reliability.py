@@ -659,3 +659,17 @@ def test_lpvds_yaml_imports_are_validated_like_model_files(tmp_path):
     with pytest.raises(LimitError, match="K \\(components\\) is 20,000, above the limit"):
         load_lpvds_yaml(path)
     assert M == 2
+
+
+def test_bench_that_fails_before_any_pair_leaves_no_staging_folder(tmp_path, capsys,
+                                                                   monkeypatch):
+    import stableds.app.bench as bench
+
+    def unreachable(*_a, **_k):
+        raise ValueError("cannot reach the Dask scheduler")
+
+    monkeypatch.setattr(bench, "_run_dask", unreachable)
+    code, _, err = run(capsys, "bench", "--methods", "gmr", "--datasets", "builtin:spiral2d",
+                       "--scheduler", "tcp://127.0.0.1:9", "-o", str(tmp_path / "b"))
+    assert code == 2 and "cannot reach" in one_error_line(err)
+    assert os.listdir(tmp_path) == []

@@ -114,8 +114,8 @@ __all__ = ["save", "load", "model_to_json", "model_from_json", "SCHEMA_VERSION",
            "write_text", "csv_text", "save_figure", "save_rollout_csv", "certificate_summary",
            "Limits", "DEFAULT_LIMITS", "current_limits", "use_limits", "check_file_size",
            "parse_json", "write_bytes", "write_files", "figure_bytes", "staging_folder",
-           "commit_folder", "TEMP_MARK", "sha256_file", "rollout_csv_text", "json_depth",
-           "limit_error"]
+           "commit_folder", "remove_folder", "TEMP_MARK", "sha256_file", "rollout_csv_text",
+           "json_depth", "limit_error"]
 
 
 def _as_path(path: Any, name: str = "path") -> Path:
@@ -906,6 +906,21 @@ def staging_folder(target: str | os.PathLike[str], *, keep: bool = False) -> Pat
     except OSError as exc:
         raise _write_error(stage, exc, "create") from None
     return stage
+
+
+def remove_folder(folder: str | os.PathLike[str]) -> None:
+    """Remove a staging folder of :func:`staging_folder` (and what it holds); only folders
+    named ``.<name>.stableds-tmp`` are removed.
+
+    Raises
+    ------
+    ValueError
+        ``folder`` is not a staging folder.
+    """
+    folder = Path(folder)
+    if not (folder.name.startswith(".") and folder.name.endswith(TEMP_MARK)):
+        raise ValueError(f"{folder} is not a stableds staging folder; it is not removed.")
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 _RENAME_EXCHANGE = 2

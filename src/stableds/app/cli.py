@@ -435,7 +435,7 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from ..io import check_output_folder, staging_folder
+    from ..io import check_output_folder, remove_folder, staging_folder
     from .bench import (
         check_methods,
         check_outputs,
@@ -467,9 +467,14 @@ def cmd_bench(args: argparse.Namespace) -> None:
     done = resumable_cells(out, stage, args.protocol) if args.resume else {}
     if done:
         _progress(f"resuming: {len(done)} finished pair(s) kept")
-    records = run_benchmark(methods, datasets, protocol=args.protocol, jobs=args.jobs,
-                            scheduler=args.scheduler, progress=bar, done=done,
-                            on_record=lambda rec: write_cell(stage, rec))
+    try:
+        records = run_benchmark(methods, datasets, protocol=args.protocol, jobs=args.jobs,
+                                scheduler=args.scheduler, progress=bar, done=done,
+                                on_record=lambda rec: write_cell(stage, rec))
+    except Exception:
+        if not any(stage.rglob("*.json")):  # nothing finished to resume from
+            remove_folder(stage)
+        raise
     command = "stableds " + " ".join(args.argv)
     files = write_outputs(records, out, command=command, protocol=args.protocol,
                           overwrite=args.force, resume=args.resume, stage=stage)
