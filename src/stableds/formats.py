@@ -61,7 +61,7 @@ from .ds.base import LinearMixtureDS
 from .ds.lpvds import LPVDS, attractor_offsets
 from .ds.seds import SEDS
 from .exceptions import ModelFileError
-from .io import check_writable, read_bytes, write_text
+from .io import check_writable, current_limits, limit_error, read_bytes, write_text
 from .optim.lpv import LPV_CONSTRAINTS
 
 __all__ = ["lpvds_yaml_text", "export_lpvds_yaml", "load_lpvds_yaml", "model_from_lpvds_yaml",
@@ -294,6 +294,11 @@ def _parse(text: str, source: str) -> dict[str, Any]:
         raise ModelFileError(f"{source} lacks the key(s) {', '.join(missing)}; an lpvDS file "
                              f"needs {', '.join(REQUIRED_KEYS)}.")
     K, M = _count(doc["K"], "K", source), _count(doc["M"], "M", source)
+    limits = current_limits()
+    for key, val, field in (("K", K, "max_components"), ("M", M, "max_dims")):
+        if val > getattr(limits, field):
+            raise limit_error(source, f"{key} (components)" if key == "K" else
+                              f"{key} (dimensions)", val, field, getattr(limits, field))
     out: dict[str, Any] = {"K": K, "M": M}
     out["weights"] = _array(doc, "Priors", K, source, "K priors", K, M)
     out["means"] = _array(doc, "Mu", K * M, source, "M×K means, column-major", K, M
