@@ -49,6 +49,7 @@ __all__ = [
     "pose_errors",
     "pose_time_to_tolerance",
     "ZERO_VELOCITY_FRACTION",
+    "METRIC_UNITS",
 ]
 
 ZERO_VELOCITY_FRACTION = 1e-6  # cosine: speeds below this times the largest true speed skipped
@@ -59,6 +60,17 @@ ZERO_VELOCITY_FRACTION = 1e-6  # cosine: speeds below this times the largest tru
 TARGET_TOL_FRACTION = 0.01
 #: Horizon of ``converged_fraction`` in :func:`evaluate`, in longest-demonstration durations.
 ARRIVAL_HORIZON = 3.0
+#: Unit of each number :func:`evaluate` and ``stableds bench`` report; ``{length}`` stands for
+#: the data's length unit (mm for LASA) and ``""`` for a dimensionless number (ė, fractions,
+#: time to target / longest demo duration).
+METRIC_UNITS = {
+    "rmse": "{length}/s", "edot": "", "dtwd": "{length}", "swept_area": "{length}²",
+    "frechet": "{length}", "final_distance": "{length}", "fit_time": "s", "predict_us": "µs",
+    "converged_fraction": "", "eventual_converged_fraction": "",
+    "grid_converged_fraction": "", "grid_eventual_converged_fraction": "",
+    "time_to_target_ratio_median": "", "time_to_target_ratio_max": "",
+    "grid_time_to_target_ratio_median": "", "grid_time_to_target_ratio_max": "",
+}
 
 
 # -- velocity metrics ----------------------------------------------------------------------------

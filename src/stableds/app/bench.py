@@ -32,7 +32,13 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
-from ..data import builtin_names, lasa_names, lasa_single_pattern_names, load_data
+from ..data import (
+    builtin_names,
+    lasa_names,
+    lasa_single_pattern_names,
+    length_unit,
+    load_data,
+)
 from ..demos import Demonstrations, subsample
 from ..ds.base import DynamicalSystem
 from ..methods import make_model, method_names
@@ -412,6 +418,8 @@ def write_outputs(records: Sequence[BenchRecord], out: Any, *, command: str, pro
               for m in METRIC_KEYS if m not in ("predict_us",)}
     values = {m: v for m, v in values.items() if any(len(x) for x in v.values())}
     if values:
-        written.append(save_figure(plot_metric_boxes(values), out / RESULT_FILES[2],
+        units = {length_unit(name) for name in datasets}
+        boxes = plot_metric_boxes(values, length_unit=units.pop() if len(units) == 1 else None)
+        written.append(save_figure(boxes, out / RESULT_FILES[2],
                                    overwrite=overwrite, dpi=100).name)
     return written

@@ -10,6 +10,7 @@ from .builtin import (
     builtin_names,
     lasa_names,
     lasa_single_pattern_names,
+    length_unit,
     load_builtin,
     load_data,
     load_lasa,
@@ -25,4 +26,5 @@ __all__ = [
     "builtin_names",
     "load_builtin",
     "load_data",
+    "length_unit",
 ]

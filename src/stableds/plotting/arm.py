@@ -279,8 +279,12 @@ def plot_tracking(runs: Any, *, unit: str | None = None, title: str | None = Non
     for ax in axes:
         _shade_pushes(ax, runs)
         ax.grid(alpha=0.3)
-    axes[0].legend(handles=_legend_handles(runs, colors), fontsize=7, loc="best")
-    fig.suptitle(title or f"end effector: measured vs desired ({runs[0].arm}; dotted: target)")
+    from matplotlib.lines import Line2D
+
+    handles = _legend_handles(runs, colors) + [Line2D([], [], color="k", lw=0.8, ls=":",
+                                                      label="target")]
+    axes[0].legend(handles=handles, fontsize=7, loc="best")
+    fig.suptitle(title or f"end effector: measured vs desired ({runs[0].arm})")
     return fig
 
 
