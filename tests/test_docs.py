@@ -113,3 +113,33 @@ def test_no_external_assets(site):
                   for u in external_assets_in_css(css.read_text(encoding="utf-8"))]
     assert found == []
     assert "fonts.googleapis" not in (site / "index.html").read_text(encoding="utf-8")
+
+
+def test_rst_docstrings_become_markdown():
+    """The griffe extension's text conversion (docs/hooks/rst_docstrings.py)."""
+    pytest.importorskip("griffe", reason="griffe comes with mkdocstrings[python] (the docs extra)")
+    sys.path.insert(0, str(ROOT / "docs" / "hooks"))
+    try:
+        from rst_docstrings import convert
+    finally:
+        sys.path.pop(0)
+    text = ("See :func:`~stableds.metrics.evaluate` and :class:`stableds.SEDS`.\n"
+            "\n"
+            "Layout::\n"
+            "\n"
+            "    name: x\n"
+            "\n"
+            "``.csv``\n"
+            "    One row per sample.\n"
+            "``.npy``\n"
+            "    An array.\n"
+            "\n"
+            "Parameters\n"
+            "----------\n"
+            "x : int\n"
+            "    :func:`kept` as numpydoc parses it.\n")
+    out = convert(text).splitlines()
+    assert out[0] == "See `evaluate` and `stableds.SEDS`."
+    assert out[2] == "Layout:" and out[4] == "    name: x"          # still a code block
+    assert out[6:11] == ["``.csv``", ":   One row per sample.", "", "``.npy``", ":   An array."]
+    assert out[-2:] == ["x : int", "    :func:`kept` as numpydoc parses it."]  # untouched

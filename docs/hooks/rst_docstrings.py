@@ -71,7 +71,8 @@ def _is_term(prev: str, out: list[str]) -> bool:
     if len(out) < 2:
         return True
     before = out[-2]
-    return not before.strip() or bool(HEADER.match(before)) or _indent(before) > _indent(prev)
+    return (not before.strip() or bool(HEADER.match(before)) or _indent(before) > _indent(prev)
+            or before[_indent(prev):].startswith(":   "))
 
 
 class RstDocstrings(Extension):
