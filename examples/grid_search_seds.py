@@ -15,17 +15,23 @@ model-selection tools apply. Two things are specific to demonstrations:
   scales, see ``stableds.ds.base.duration_margin``.)
 
 Run it as ``python examples/grid_search_seds.py``; it prints the cross-validated score of
-each K and the chosen one (no files are written).
+each K and the chosen one, and draws the score against K beside the chosen model's field
+(``grid_search_seds.png`` in ``$STABLEDS_EXAMPLES_OUT``, default the current folder).
 """
 
 from __future__ import annotations
 
+import os
 import warnings
+from pathlib import Path
 
+import matplotlib.pyplot as plt
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from stableds import SEDS, load_data
+from stableds.data import length_unit
 from stableds.demos import subsample
+from stableds.plotting import plot_model
 
 
 def main() -> GridSearchCV:
@@ -48,6 +54,20 @@ def main() -> GridSearchCV:
     best = search.best_estimator_
     print(f"best: {best!r}; its certificate holds: {best.stability_certificate().holds}; "
           f"R² on all demos {best.score(demos):.3f}")
+
+    out = Path(os.environ.get("STABLEDS_EXAMPLES_OUT", "."))
+    out.mkdir(parents=True, exist_ok=True)
+    fig, (ax_score, ax_field) = plt.subplots(1, 2, figsize=(10, 4.2))
+    ks = [int(k) for k in results["param_n_components"]]
+    ax_score.errorbar(ks, results["mean_test_score"], yerr=results["std_test_score"],
+                      marker="o", capsize=4)
+    ax_score.set(xlabel="number of Gaussians K", ylabel="velocity R² on held-out demos",
+                 xticks=ks, title="GridSearchCV, GroupKFold(3) by demo")
+    plot_model(best, demos, ax=ax_field, title=f"chosen: K = {best.n_components}",
+               unit=length_unit(demos.name))
+    fig.tight_layout()
+    fig.savefig(out / "grid_search_seds.png", dpi=110)
+    print(f"wrote {out / 'grid_search_seds.png'}")
     return search
 
 

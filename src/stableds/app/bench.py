@@ -51,7 +51,13 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
-from ..data import builtin_names, lasa_names, lasa_single_pattern_names, load_data
+from ..data import (
+    builtin_names,
+    lasa_names,
+    lasa_single_pattern_names,
+    length_unit,
+    load_data,
+)
 from ..demos import Demonstrations, subsample
 from ..ds.base import DynamicalSystem
 from ..methods import make_model, method_names
@@ -634,8 +640,10 @@ def write_outputs(records: Sequence[BenchRecord], out: Any, *, command: str, pro
               for m in METRIC_KEYS if m not in ("predict_us",)}
     values = {m: v for m, v in values.items() if any(len(x) for x in v.values())}
     if values:
+        units = {length_unit(name) for name in datasets}
+        boxes = plot_metric_boxes(values, length_unit=units.pop() if len(units) == 1 else None)
         written.append(write_bytes(stage / RESULT_FILES[2], figure_bytes(
-            plot_metric_boxes(values), RESULT_FILES[2], dpi=100), overwrite=True).name)
+            boxes, RESULT_FILES[2], dpi=100), overwrite=True).name)
     files = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_file())
     manifest = {"format": BENCH_FORMAT, "version": 1, "command": command, "protocol": protocol,
                 "files": [{"name": f, "bytes": (stage / f).stat().st_size,
