@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stableds.exceptions import DataError
-from stableds.rollout import Force, Hold, MovingTarget, RolloutStatus, Wrench
+from stableds.rollout import Force, Hold, MovingTarget, Push, RolloutStatus, Wrench
 from stableds.sim import (
     Gains,
     PandaArm,
@@ -259,9 +259,18 @@ def test_controller_tracks_a_joint_trajectory(arm3):
     offset = track_joint_trajectory(arm3, reference, t_max=2.0, q0=arm3.posture + 0.2)
     err = np.abs(offset.q - offset.q_desired).max(axis=1)
     assert err[0] == pytest.approx(0.2) and err[offset.times > 1.0].max() < 1e-4
-    heavy = track_joint_trajectory(arm3, reference, t_max=2.0, payload=2.0, integrator="rk4")
+    plain = Gains(observer=0.0)
+    heavy = track_joint_trajectory(arm3, reference, t_max=2.0, payload=2.0, integrator="rk4",
+                                   gains=plain)
     heavy_err = np.abs(heavy.q - heavy.q_desired).max(axis=1)[heavy.times > 0.5].max()
     assert 10 * err[run.times > 0.5].max() < heavy_err < 0.2  # unmodelled load: worse, bounded
+    # the disturbance observer takes the load out, as far as its bandwidth follows the load's
+    # variation along this 2 rad/s motion: halved at the default 2/s, 10x at 20/s
+    for gains, factor in ((Gains(), 0.5), (Gains(observer=20.0), 0.1)):
+        observed = track_joint_trajectory(arm3, reference, t_max=3.0, payload=2.0,
+                                          integrator="rk4", gains=gains)
+        late = np.abs(observed.q - observed.q_desired).max(axis=1)[observed.times > 2.0].max()
+        assert late < factor * heavy_err, (gains.observer, late, heavy_err)
 
 
 def test_unstable_gains_are_reported_as_diverged(arm3):
@@ -316,7 +325,7 @@ def test_simulation_input_errors(arm3, thesis_model):
     with pytest.raises(DataError, match=r"perturbations\[0\] \(Wrench\) has 6 values"):
         simulate_arm(model, arm3, [20.0, 20.0, 0.0],
                      perturbations=[Wrench(start=0.1, duration=0.1, force=np.ones(6))])
-    with pytest.raises(ValueError, match="reference must be one of 'desired', 'measured'"):
+    with pytest.raises(ValueError, match="reference must be one of 'measured', 'desired'"):
         simulate_arm(model, arm3, [20.0, 20.0, 0.0], reference="ideal")
     with pytest.raises(ValueError, match="dt must be a finite number > 0"):
         simulate_arm(model, arm3, [20.0, 20.0, 0.0], dt=0.0)
@@ -341,10 +350,14 @@ def test_arm_takes_the_rollout_perturbations(arm3, thesis_model):
                         perturbations=Force(start=0.1, duration=0.2, velocity=[0.0, 0.0, 30.0]))
     assert sped.perturbations[0].velocity[2] == 30.0
     assert sped.ee_desired[sped.times < 0.35, 2].max() > calm.ee_desired[calm.times < 0.35, 2].max()
-    with pytest.raises(TypeError, match="Push or MovingTarget has no arm counterpart"):
-        simulate_arm(model, arm3, start, perturbations=[MovingTarget(0.1, 0.0, [1.0, 0, 0])])
+    with pytest.raises(TypeError, match="an arm run takes the rollout perturbations"):
+        simulate_arm(model, arm3, start, perturbations=[object()])
     with pytest.raises(DataError, match=r"perturbations\[0\] \(Force\) .* shape \(3,\)"):
         simulate_arm(model, arm3, start, perturbations=[Force(0.1, 0.1, [1.0, 0.0])])
+    with pytest.raises(DataError, match=r"\(Push\) on an arm is an end-effector jump"):
+        simulate_arm(model, arm3, start, perturbations=[Push(0.1, [1.0, 0.0])])
+    with pytest.raises(DataError, match="the moved target .* from the shoulder"):
+        simulate_arm(model, arm3, start, perturbations=[MovingTarget(0.1, 0.0, [90.0, 0, 0])])
 
 
 def test_plant_rk4_is_the_classical_scheme(arm3):
@@ -533,3 +546,118 @@ def test_enforced_joint_limit_holds_the_desired_motion_and_still_reaches(thesis_
     assert held.settings["joint_limits"] == "enforce"
     with pytest.raises(ValueError, match="joint_limits"):
         simulate_arm(model, arm, demos.starts[0], joint_limits="soft")
+
+
+# -- the measured loop, the perturbations on the arm, the disturbance observer (issue 17) ------
+def test_observer_step_recovers_a_constant_disturbance_and_is_clamped():
+    from stableds.sim import observe_disturbance
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(3, 3))
+    M, h = A @ A.T + np.eye(3), rng.normal(size=3)
+    d = np.array([2.0, -1.0, 0.5])
+    tau, qd, dt, gain = rng.normal(size=3), rng.normal(size=3), 1e-3, 4.0
+    qd_next = qd + dt * np.linalg.solve(M, tau + d - h)  # the plant's semi-implicit step
+    est = np.zeros(3)
+    for k in range(1, 4):
+        est = observe_disturbance(est, M, h, qd, qd_next, tau, gain=gain, dt=dt, limit=10.0)
+        np.testing.assert_allclose(est, d * (1 - np.exp(-gain * dt * k)), rtol=1e-9)
+    big = observe_disturbance(np.zeros(3), M, h, qd, qd_next, tau, gain=1e6, dt=dt, limit=1.0)
+    np.testing.assert_allclose(big, np.clip(d, -1.0, 1.0), atol=1e-9)
+    off = observe_disturbance(est, M, h, qd, qd_next, tau, gain=0.0, dt=dt, limit=10.0)
+    np.testing.assert_array_equal(off, np.zeros(3))
+    with pytest.raises(ValueError, match="gains.observer"):
+        Gains(observer=-1.0)
+
+
+def test_measured_loop_is_the_default_and_replans_after_a_push(arm3, thesis_model):
+    """A 60 N push towards the target: the measured loop re-plans from where the push left
+    the arm and arrives earlier; the desired loop pulls the arm back onto its plan and
+    arrives as if never pushed."""
+    model, demos = thesis_model
+    start = demos.starts[0]
+    calm = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0, reference="desired")
+    k = int(round(1.0 / calm.dt))
+    toward = demos.attractor - calm.ee_measured[k]
+    push = Wrench(start=1.0, duration=0.2, force=60.0 * toward / np.linalg.norm(toward))
+    measured = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0, perturbations=[push])
+    desired = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0, perturbations=[push],
+                           reference="desired")
+    assert measured.settings["reference"] == "measured"
+    assert measured.converged and desired.converged and calm.converged
+    assert measured.duration < desired.duration - 0.1
+    assert desired.duration == pytest.approx(calm.duration, abs=0.05)
+    # measured loop: the DS reads the measured end effector, so x_d = x_m at every step
+    np.testing.assert_allclose(measured.ee_desired, measured.ee_measured, atol=1e-9)
+    assert desired.tracking_error.max() > 1.0  # the push moved the arm off the plan
+
+
+def test_arm_push_jumps_the_end_effector_and_the_run_recovers(arm3, thesis_model):
+    model, demos = thesis_model
+    start = demos.starts[0]
+    offset = np.array([4.0, -3.0, 2.0])
+    for reference in ("measured", "desired"):
+        run = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0, reference=reference,
+                           perturbations=[Push(time=1.0, offset=offset)])
+        k = int(round(1.0 / run.dt))
+        assert run.converged, reference
+        # one step of motion before the jump, the jump itself after it
+        step = run.ee_measured[k] - run.ee_measured[k - 1]
+        before = run.ee_measured[k - 1] - run.ee_measured[k - 2]
+        np.testing.assert_allclose(step - before, offset, atol=0.05)
+        np.testing.assert_allclose(run.qd[k], run.qd[k - 1], atol=0.05)  # velocities kept
+
+
+def test_arm_hold_and_moving_target(arm3, thesis_model):
+    model, demos = thesis_model
+    start = demos.starts[0]
+    calm = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0)
+    held = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0,
+                        perturbations=[Hold(start=1.0, duration=1.0)])
+    assert held.converged and held.duration == pytest.approx(calm.duration + 1.0, abs=0.3)
+    window = (held.times > 1.2) & (held.times < 2.0)
+    assert np.linalg.norm(held.qd[window], axis=1).max() < 0.05  # the arm stands still
+    offset = np.array([5.0, 0.0, 3.0])
+    moved = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0,
+                         perturbations=[MovingTarget(start=1.0, duration=1.0, offset=offset)])
+    assert moved.converged
+    np.testing.assert_allclose(moved.target, demos.attractor + offset)
+    assert np.linalg.norm(moved.ee_measured[-1] - (demos.attractor + offset)) < moved.tol
+    assert np.linalg.norm(moved.ee_measured[-1] - demos.attractor) > 5.0
+
+
+@pytest.mark.parametrize("reference", ["measured", "desired"])
+def test_payload_leaves_at_most_1_mm_with_the_observer(arm3, thesis_model, reference):
+    model, demos = thesis_model
+    start = demos.starts[4]
+    kw = {"dt": 2e-3, "t_max": 15.0, "tol": 1e-9, "payload": 1.0, "reference": reference}
+    observed = simulate_arm(model, arm3, start, **kw)
+    plain = simulate_arm(model, arm3, start, gains=Gains(observer=0.0), **kw)
+    assert observed.final_distance * arm3.length_unit <= 1e-3  # <= 1 mm at rest
+    assert plain.final_distance * arm3.length_unit > 5e-3     # without it: several mm
+    # at rest the estimate is the payload's weight on the joints
+    q = observed.q[-1]
+    load = arm3.dynamics(q, np.zeros(3), payload=1.0)[1] - arm3.dynamics(q, np.zeros(3))[1]
+    np.testing.assert_allclose(-observed.disturbance[-1], load, atol=0.05)
+
+
+def test_observer_leaves_the_nominal_run_unchanged(arm3, thesis_model):
+    model, demos = thesis_model
+    start = demos.starts[4]
+    for integrator, t_max in (("semi-implicit", 10.0), ("rk4", 3.0)):
+        with_obs = simulate_arm(model, arm3, start, dt=2e-3, integrator=integrator,
+                                t_max=t_max)
+        without = simulate_arm(model, arm3, start, dt=2e-3, integrator=integrator,
+                               gains=Gains(observer=0.0), t_max=t_max)
+        assert with_obs.status is without.status
+        n = min(len(with_obs.times), len(without.times))
+        gap = np.linalg.norm(with_obs.ee_measured[:n] - without.ee_measured[:n], axis=1)
+        assert gap.max() < 0.05  # cm: same motion, no overshoot
+        assert np.abs(with_obs.disturbance).max() < 0.5  # N·m: nothing to compensate
+    assert np.abs(with_obs.disturbance).max() > 0.0
+
+
+def test_panda_payload_with_observer(panda, pose_model):
+    model, demos = pose_model
+    start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
+    run = simulate_arm(model, panda, start, dt=2e-3, t_max=10.0, tol=1e-9, payload=1.0)
+    assert run.final_distance <= 1e-3 and run.orientation_error[-1] < 0.01

@@ -121,6 +121,34 @@ def test_arm3_command_writes_runs_and_figures(rtb, thesis_model_file, tmp_path, 
     _check_png(out / "paths_3d.png")
 
 
+def test_arm3_takes_every_perturbation_kind_and_recovers(rtb, thesis_model_file, tmp_path,
+                                                         capsys):
+    """push, force, hold and target on the arm, the point rollouts' syntax; measured loop."""
+    specs = ["push@1.0:4,-3,2", "force@0.5+0.3:0,0,10", "hold@2+0.5", "target@3+1:3,0,2",
+             "wrench@1.5+0.2:0,30,0"]
+    argv = ["simulate", str(thesis_model_file), "--robot", "arm3", "--start", "-13,-8,20",
+            "--dt", "0.002", "-o", str(tmp_path / "all")]
+    for spec in specs:
+        argv += ["--perturb", spec]
+    assert main(argv) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert line.startswith("run 1: converged after "), line
+    for text in ("push (4, -3, 2) at 1 s", "force (extra velocity) (0, 0, 10) from 0.5 s",
+                 "hold from 2 s for 0.5 s", "target moved by (3, 0, 2) from 3 s for 1 s",
+                 "wrench (0, 30, 0) from 1.5 s for 0.2 s"):
+        assert text in line, (text, line)
+    assert "not applied" not in line
+    header, rows = _read_csv(tmp_path / "all" / "runs.csv")
+    xyz = _column(header, rows, "x", "y", "z")
+    dist = _column(header, rows, "distance")[:, 0]
+    moved = THESIS_TARGET + [3.0, 0.0, 2.0]
+    np.testing.assert_allclose(dist[-1], np.linalg.norm(xyz[-1] - moved), atol=1e-6)
+    assert dist[-1] < 0.5
+    # measured loop: the desired end effector is the measured one at every step
+    np.testing.assert_allclose(xyz, _column(header, rows, "x_desired", "y_desired",
+                                            "z_desired"), atol=1e-6)
+
+
 def _check_png(path: Path) -> None:
     from matplotlib.image import imread
     image = imread(path)
@@ -162,7 +190,12 @@ def test_existing_folder_needs_force(rtb, thesis_model_file, tmp_path, capsys):
     (["--push-force", "30,0,0", "--push-at", "1+0"], "--push-at must be T[+]D"),
     (["--perturb", "wrench@1+0.2:1,2,3,4,5,6"],
      r"perturbations\[0\] \(Wrench\) has 6 values but a position run takes a force"),
-    (["--perturb", "push@1:1,1,1"], "Push or MovingTarget has no arm counterpart"),
+    (["--perturb", "push@1:1,1"],
+     r"perturbations\[0\] \(Push\) on an arm is an end-effector jump of a position \(3,\)"),
+    (["--perturb", "target@1+0:1,1,1,0"], r"\(MovingTarget\) on an arm is a target displacement"),
+    (["--perturb", "target@1+0:80,0,0"],
+     r"the moved target .* \[ 97\. -31\. -13\.\] is 102\.660 from the shoulder"),
+    (["--reference", "ideal"], "argument --reference: invalid choice"),
     (["--perturb", "wrench@1+0.2:1,2"], "--perturb wrench vector must be FX,FY,FZ"),
     (["--figure", "f.png"], "--figure is for point rollouts"),
     (["--integrator", "adaptive"], "--integrator adaptive is for point rollouts"),
@@ -201,13 +234,13 @@ def test_panda_pose_ds_recovers_from_push(rtb, pose_model_file, tmp_path, capsys
     assert main(["simulate", str(pose_model_file), "--robot", "panda",
                  "--start", ",".join(repr(float(v)) for v in start),
                  "--push-force", "30,0,0", "--push-at", "1.0+0.2", "--dt", "0.002",
-                 "-o", str(out)]) == 0
+                 "--reference", "desired", "-o", str(out)]) == 0
     captured = capsys.readouterr()
     line = captured.out.splitlines()[0]
     assert captured.err.count("stableds: warning: --push-force/--push-at are deprecated; use "
                               "--perturb wrench@1.0+0.2:30,0,0") == 1
     assert line.startswith("run 1: converged after ") and "tol 0.005 m" in line
-    assert "push (30, 0, 0) from 1 s for 0.2 s" in line and "not applied" not in line
+    assert "wrench (30, 0, 0) from 1 s for 0.2 s" in line and "not applied" not in line
     assert (out / "orientation_error.png").exists()
     _check_png(out / "orientation_error.png")
     header, rows = _read_csv(out / "runs.csv")
@@ -219,7 +252,7 @@ def test_panda_pose_ds_recovers_from_push(rtb, pose_model_file, tmp_path, capsys
     err = _column(header, rows, "orientation_error")[:, 0]
     assert err[0] > 1.0 and err[-1] < 0.02
     assert _column(header, rows, "distance")[-1, 0] < 0.005
-    # the push drove the arm off its desired path, and it came back
+    # desired loop: the push drove the arm off its desired path, and it came back
     gap = np.linalg.norm(_column(header, rows, "x", "y", "z")
                          - _column(header, rows, "x_desired", "y_desired", "z_desired"), axis=1)
     assert gap[(t >= 1.0) & (t < 1.5)].max() > 0.02
@@ -238,6 +271,7 @@ def test_panda_position_start_takes_target_or_reachable_orientation(rtb, pose_mo
     # options not on the command line: the seed's 1 kHz and semi-implicit Euler
     assert job.settings["dt"] == 1e-3 and job.settings["integrator"] == "semi-implicit"
     assert job.settings["t_max"] == pytest.approx(20.0) and job.settings["perturbations"] == ()
+    assert job.settings["reference"] == "measured"  # the thesis' double loop by default
     job = prepare_robot_job(model, [[0.3, 0.2, 0.5]], robot="panda", dt=0.01, integrator="rk4")
     assert job.settings["dt"] == 0.01 and job.settings["integrator"] == "rk4"
 

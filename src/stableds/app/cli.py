@@ -33,8 +33,10 @@ perturbations (repeatable --perturb), times in seconds, vectors comma-separated:
   hold@T+D                     temporal perturbation: the state is held still from T for D s
   target@T+D:dx,dy[,dz]        the target moves by (dx, dy, ...) between T and T+D (D=0: a jump)
   wrench@T+D:FX,FY,FZ[,MX,MY,MZ]  with --robot: a force (N) [and moment (N m)] on the end
-                               effector from T for D s (force@ and hold@ act on the robot's
-                               desired motion; push@ and target@ are for point rollouts)
+                               effector from T for D s
+with --robot every kind acts on the end effector, with the same meaning: push@ makes it jump
+(x,y,z in the arm's units; a pose DS takes x,y,z,rx,ry,rz with a rotation vector in rad),
+force@ adds to its desired velocity, hold@ stops the desired motion, target@ moves the target
 examples: --perturb push@1.0:20,-15   --perturb hold@0.5+1.0   --perturb target@2+0:10,0
           --robot panda --perturb wrench@1.0+0.2:30,0,0
 (--push-force F --push-at T+D is a deprecated spelling of --perturb wrench@T+D:F)"""
@@ -392,6 +394,7 @@ def _simulate_robot(args: argparse.Namespace, model: Any, starts: np.ndarray, ou
         perturbations.append(push)
     run_robot_cli(model, starts, out, robot=args.robot, dt=args.dt, max_steps=args.max_steps,
                   integrator=args.integrator, joint_limits=args.joint_limits,
+                  reference=args.reference,
                   perturbations=perturbations, overwrite=args.force, progress=_progress,
                   report=print)
 
@@ -551,6 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
                    dest="joint_limits",
                    help="with --robot: keep the desired joints inside their limits (default) "
                         "or only report them")
+    p.add_argument("--reference", default="measured", choices=["measured", "desired"],
+                   help="with --robot: the DS reads the measured end effector (default, the "
+                        "thesis' double loop) or its own desired state")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
 
     add("datasets", cmd_datasets, "list built-in datasets, LASA shapes and methods")

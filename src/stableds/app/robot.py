@@ -28,10 +28,18 @@ Settings taken from the command line
 * ``--max-steps``: the time limit is ``max_steps × dt``.
 * ``--integrator``: ``euler`` (semi-implicit Euler, the default for arms) or ``rk4``;
   ``adaptive`` is refused.
-* ``--perturb wrench@T+D:FX,FY,FZ[,MX,MY,MZ]`` (N, N·m; the moment only for pose runs): an
-  external push on the end effector from T for D seconds (:class:`~stableds.rollout.Wrench`);
-  ``force@T+D:vx,vy,vz`` adds a desired velocity, ``hold@T+D`` stops the desired motion.
-  ``--push-force F --push-at T+D`` is a deprecated spelling of ``--perturb wrench@T+D:F``.
+* ``--reference measured|desired``: the DS reads the **measured** end effector at every step
+  (the default: the outer loop of the thesis' Figure 2, which re-plans after a disturbance)
+  or runs on its own integrated desired state (the arm is pulled back to the planned path).
+* ``--perturb``: the point rollouts' perturbations with the same syntax and meaning, acting
+  on the end effector (:func:`~stableds.sim.simulate_arm`): ``push@T:dx,dy,dz`` (a jump;
+  ``dx,dy,dz,rx,ry,rz`` with a rotation vector for a pose DS), ``force@T+D:vx,vy,vz`` (an
+  extra desired velocity), ``hold@T+D`` (the desired motion stops), ``target@T+D:dx,dy,dz``
+  (the target moves); and for arms only ``wrench@T+D:FX,FY,FZ[,MX,MY,MZ]`` (N, N·m; the
+  moment only for pose runs), an external push on the end effector from T for D seconds
+  (:class:`~stableds.rollout.Wrench`). ``--push-force F --push-at T+D`` is a deprecated
+  spelling of ``--perturb wrench@T+D:F``. The run statuses are the rollouts' values
+  (``converged``, ``max_steps``, ``diverged``).
 * ``--joint-limits enforce|ignore``: hold the desired motion inside the joint limits (the
   default; the other joints take over the task) or only report them.
 * ``--force``: write into an existing, non-empty folder (its files are overwritten).
@@ -58,7 +66,7 @@ import numpy as np
 
 from .._validation import as_float_array, check_positive_int
 from ..exceptions import DataError, StableDSError
-from ..rollout import Force, Wrench
+from ..rollout import Force, Hold, MovingTarget, Push, Wrench
 from ..sim import _backend
 from ..sim.arms import Arm, make_arm
 from ..sim.simulate import ArmRun, check_arm_perturbations, simulate_arm
@@ -118,6 +126,7 @@ class RobotJob:
 def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm3",
                   dt: float | None = None, max_steps: int = 20000,
                   integrator: str | None = None, joint_limits: str = "enforce",
+                  reference: str = "measured",
                   perturbations: Sequence[Any] = (), overwrite: bool = False,
                   progress: Callable[[str], None], report: Callable[[str], None]
                   ) -> tuple[Path, ...]:
@@ -131,7 +140,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
         One row per ``--start``.
     out : path
         Output folder (created if missing).
-    robot, dt, max_steps, integrator, joint_limits, perturbations
+    robot, dt, max_steps, integrator, joint_limits, reference, perturbations
         See :func:`prepare_robot_job`.
     overwrite : bool
         Write into a non-empty folder (``--force``), overwriting its files.
@@ -153,7 +162,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
     ValueError
         Bad options (integrator, time step).
     TypeError
-        A perturbation the arm cannot apply (Push, MovingTarget).
+        An object that is not a perturbation.
     RobotExtraMissing
         roboticstoolbox-python is missing (``pip install "stableds[robot]"``); an
         ImportError.
@@ -168,7 +177,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
         raise RobotExtraMissing(str(exc)) from None
     job = prepare_robot_job(model, starts, robot=robot, dt=dt, max_steps=max_steps,
                             integrator=integrator, joint_limits=joint_limits,
-                            perturbations=perturbations)
+                            reference=reference, perturbations=perturbations)
     runs = []
     for i, (start, note) in enumerate(zip(job.starts, job.start_notes, strict=True)):
         progress(f"{job.arm.name}: run {i + 1}/{len(job.starts)} from "
@@ -186,6 +195,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
 def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
                       dt: float | None = None, max_steps: int = 20000,
                       integrator: str | None = None, joint_limits: str = "enforce",
+                      reference: str = "measured",
                       perturbations: Sequence[Any] = ()) -> RobotJob:
     """Check the model, the starts and the options against the arm before anything runs.
 
@@ -204,7 +214,10 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     integrator : {"euler", "rk4"}, optional
         Plant integrator (default semi-implicit Euler).
     joint_limits : {"enforce", "ignore"}
-    perturbations : sequence of Wrench, Force, Hold
+    reference : {"measured", "desired"}
+        Where the DS reads the end effector (``--reference``): the measured state (the
+        thesis' Figure 2 loop, default) or its own integrated desired state.
+    perturbations : sequence of Push, Force, Hold, MovingTarget, Wrench
 
     Raises
     ------
@@ -223,9 +236,12 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     dt = _time_step(dt)
     max_steps = check_positive_int(max_steps, "--max-steps")
     n_task = 6 if target.shape[0] == 7 else 3
+    if reference not in ("measured", "desired"):
+        raise ValueError(f"--reference must be measured or desired; got {reference!r}.")
     settings = {"dt": dt, "t_max": max_steps * dt, "integrator": _integrator(integrator),
-                "joint_limits": joint_limits,
-                "perturbations": check_arm_perturbations(perturbations, n_task=n_task)}
+                "joint_limits": joint_limits, "reference": reference,
+                "perturbations": check_arm_perturbations(perturbations, n_task=n_task, arm=arm,
+                                                         target=target)}
     return RobotJob(arm=arm, starts=np.array(completed), start_notes=tuple(notes),
                     settings=settings, unit=_UNIT_NAMES.get(arm.length_unit, "units"))
 
@@ -328,21 +344,33 @@ def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
         parts.append(f"orientation error {run.orientation_error[-1]:.4g} rad "
                      f"(tol {run.angle_tol:g})")
     for p in run.perturbations:
-        applied = run.duration > p.start
-        if isinstance(p, Wrench):
-            what = f"push {_fmt(p.force)}"
-        elif isinstance(p, Force):
-            what = f"extra velocity {_fmt(p.velocity)}"
-        else:
-            what = "hold"
-        parts.append(f"{what} from {p.start:g} s for {p.duration:g} s"
-                     + ("" if applied else " not applied (the run ended before it)"))
+        parts.append(_describe(p, run.duration))
     violation = run.max_limit_violation
     if violation > 1e-9:
         how = "tracking overshoot" if run.settings.get("joint_limits") == "enforce" \
             else "not enforced"
         parts.append(f"joint limits exceeded by up to {violation:.3f} rad ({how})")
     return "; ".join(parts)
+
+
+def _describe(p: Any, duration: float) -> str:
+    """How ``run_summary`` names a perturbation, in the --perturb vocabulary."""
+    if isinstance(p, Push):
+        text, start = f"push {_fmt(p.offset)} at {p.time:g} s", p.time
+    else:
+        window = f"from {p.start:g} s for {p.duration:g} s"
+        if isinstance(p, Wrench):
+            text = f"wrench {_fmt(p.force)} {window}"
+        elif isinstance(p, Force):
+            text = f"force (extra velocity) {_fmt(p.velocity)} {window}"
+        elif isinstance(p, MovingTarget):
+            text = f"target moved by {_fmt(p.offset)} {window}"
+        elif isinstance(p, Hold):
+            text = f"hold {window}"
+        else:  # pragma: no cover - check_arm_perturbations refuses other objects
+            text = type(p).__name__
+        start = p.start
+    return text + ("" if duration >= start else " not applied (the run ended before it)")
 
 
 def arm_runs_csv(runs: Sequence[ArmRun]) -> str:

@@ -21,6 +21,7 @@ from .controller import (
     damped_pseudoinverse,
     desired_joint_velocity,
     nullspace_projector,
+    observe_disturbance,
 )
 from .simulate import (
     ArmRun,
@@ -34,7 +35,7 @@ from .simulate import (
 __all__ = [
     "ARM_NAMES", "Arm", "ThesisArm", "PandaArm", "make_arm", "thesis_arm_ik",
     "Gains", "computed_torque", "damped_pseudoinverse", "desired_joint_velocity",
-    "nullspace_projector",
+    "nullspace_projector", "observe_disturbance",
     "ArmRun", "JointTrackingRun", "check_arm_perturbations", "simulate_arm",
     "simulate_many", "track_joint_trajectory",
 ]

@@ -8,6 +8,30 @@ on Stable-Estimator for Dynamical Systems" (Politecnico di Milano; "the thesis" 
 
 The desired joint motion comes from a desired task velocity ẋ_d through damped least squares,
 q̇_d = J⁺_λ ẋ_d + N (k_n (q_posture − q)), with N the projector onto the null space of J.
+
+Disturbance observer
+--------------------
+The PD law has no integral action: an unmodelled load (a payload the model does not know) is
+a constant torque d that leaves a steady error K_p e = M⁻¹d, and in the measured loop (where
+e ≡ 0) a steady desired velocity K_d ė = M⁻¹d, i.e. the arm stops short of the target. The
+controller therefore subtracts an estimate d̂ of the lumped disturbance
+d = M(q)q̈ + C(q, q̇)q̇ + g(q) − τ (everything the model does not explain, pushes included),
+
+    τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m) − d̂,
+
+with d̂ the generalized-momentum observer of De Luca & Mattone, "Sensorless robot collision
+detection and isolation" (ICRA 2005) — ḋ̂ = K_O (d − d̂), a first-order low-pass of d at
+bandwidth K_O, computed from measured joint velocities and the commanded torque only
+(:func:`observe_disturbance`, the exact discrete form for the semi-implicit plant step).
+Compared with integral action on e (PID computed torque) it needs no position error, so it
+works in the measured loop; and it estimates the disturbance *now* rather than accumulating
+past errors, so once a push has ended the estimate decays and the DS re-plans from where the
+arm is instead of being pulled back to the pre-push path (an integrator would remember the
+push as error). The bandwidth K_O (``Gains.observer``) sets the trade-off: a load is cancelled
+after a few 1/K_O, and a push shorter than 1/K_O mostly passes (the arm stays compliant to it).
+Anti-windup: d̂ is clamped to ±``Gains.observer_limit`` per joint and the clamped value is the
+observer state, so while a joint is blocked (a contact, a joint limit) the estimate stays
+bounded and recovers at once when the block ends.
 """
 
 from __future__ import annotations
@@ -20,7 +44,7 @@ import numpy as np
 from .._validation import as_float_array, check_positive_float
 
 __all__ = ["Gains", "computed_torque", "damped_pseudoinverse", "nullspace_projector",
-           "desired_joint_velocity", "clamp_joint_velocity"]
+           "desired_joint_velocity", "clamp_joint_velocity", "observe_disturbance"]
 
 #: Joints are held this far (rad) inside their limits by :func:`clamp_joint_velocity`.
 LIMIT_MARGIN = 0.01
@@ -43,6 +67,11 @@ class Gains:
         Smallest singular value below which damping starts (λ² = λ_max²(1 − (σ/ε)²)).
     posture : float, default 2.0
         Null-space posture gain k_n (1/s); only used for redundant arms.
+    observer : float, default 2.0
+        Bandwidth K_O (1/s) of the disturbance observer (module docstring); 0 switches it off
+        (the thesis' plain PD computed torque).
+    observer_limit : float, default 30.0
+        Largest disturbance torque (N·m per joint) the observer compensates (anti-windup clamp).
     """
 
     kp: Any = 400.0
@@ -50,6 +79,8 @@ class Gains:
     damping: float = 0.01
     singular_threshold: float = 0.05
     posture: float = 2.0
+    observer: float = 2.0
+    observer_limit: float = 30.0
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd"):
@@ -62,6 +93,8 @@ class Gains:
         check_positive_float(self.damping, "gains.damping", allow_zero=True)
         check_positive_float(self.singular_threshold, "gains.singular_threshold")
         check_positive_float(self.posture, "gains.posture", allow_zero=True)
+        check_positive_float(self.observer, "gains.observer", allow_zero=True)
+        check_positive_float(self.observer_limit, "gains.observer_limit")
 
     def for_joints(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """K_p and K_d as (n,) vectors.
@@ -103,6 +136,43 @@ def computed_torque(M: np.ndarray, h: np.ndarray, q: np.ndarray, qd: np.ndarray,
     e = q - q_des
     e_dot = qd - qd_des
     return M @ (qdd_des - kd * e_dot - kp * e) + h
+
+
+def observe_disturbance(estimate: np.ndarray, M: np.ndarray, h: np.ndarray, qd: np.ndarray,
+                        qd_next: np.ndarray, tau: np.ndarray, *, gain: float, dt: float,
+                        limit: float) -> np.ndarray:
+    """One step of the disturbance observer (De Luca & Mattone 2005), shape (n,).
+
+    Over the step from velocity ``qd`` to ``qd_next`` under the commanded torque ``tau``, the
+    disturbance the model (M, h at the step's start) does not explain is
+    d = M (q̇_next − q̇)/dt + h − τ — exact for a semi-implicit Euler step of the plant. The
+    estimate follows it through the first-order filter ḋ̂ = K_O (d − d̂) discretized exactly,
+    d̂ ← d̂ + (1 − e^{−K_O dt})(d − d̂), then is clamped to ±``limit`` (anti-windup).
+
+    Parameters
+    ----------
+    estimate : ndarray (n,)
+        d̂ before the step (N·m).
+    M : ndarray (n, n)
+        Model mass matrix at the step's start.
+    h : ndarray (n,)
+        Model C(q, q̇)q̇ + g(q) at the step's start.
+    qd, qd_next : ndarray (n,)
+        Measured joint velocities at the start and the end of the step.
+    tau : ndarray (n,)
+        Torque commanded over the step (what the controller sent, without external pushes).
+    gain : float
+        Bandwidth K_O (1/s); 0 returns zeros.
+    dt : float
+        Step (s).
+    limit : float
+        Clamp (N·m) on every component.
+    """
+    if gain == 0.0:
+        return np.zeros_like(estimate)
+    d = M @ ((qd_next - qd) / dt) + h - tau
+    alpha = -np.expm1(-gain * dt)
+    return np.clip(estimate + alpha * (d - estimate), -limit, limit)
 
 
 def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,15 +4,21 @@ One control period (``dt``, 1 kHz by default) does, as in the Simulink model of 
 "Robust Guidance of Robotic Manipulators based on Stable-Estimator for Dynamical Systems"
 (Politecnico di Milano; "the thesis" below):
 
-1. **Dynamical system → desired motion.** The desired joint state q_d has the end-effector
-   state x_d = FK(q_d) (position, or pose for a pose DS). The DS gives ẋ_d = f(x_d); damped
-   least squares maps it to q̇_d = J⁺_λ(q_d) ẋ_d (+ a null-space posture term on a redundant
-   arm); with ``joint_limits="enforce"`` a joint whose next step would leave its range is
-   held and the task re-solved with the others (clamping loop); q_d is integrated, q̈_d is
-   the backward difference of q̇_d. With
-   ``reference="measured"`` the desired state restarts at each step from the measured one
-   (x_d = FK(q_m)), so that after a disturbance the DS re-plans from where the arm is.
-2. **Controller** (thesis eqs. 22–23): τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m).
+1. **Dynamical system → desired motion** (the thesis' outer loop, its Figure 2 "Scheme of the
+   double-loop DS": forward kinematics turns the robot's joint angles q into the end-effector
+   position ξ, the learned DS gives the desired ξ̇ from it, and the result is converted back
+   to joint angles for the inner loop). With ``reference="measured"`` (the default, the
+   figure's loop) the DS reads the **measured** end effector: the desired joint state restarts
+   at every step from the measured one, q_d = q_m, so ẋ_d = f(FK(q_m)) and after any
+   disturbance the DS re-plans from where the arm is. With ``reference="desired"`` the DS
+   runs open-loop on its own integrated desired state x_d = FK(q_d) and the arm is pulled back
+   onto that pre-planned path. Damped least squares maps ẋ_d to q̇_d = J⁺_λ(q_d) ẋ_d (+ a
+   null-space posture term on a redundant arm); with ``joint_limits="enforce"`` a joint whose
+   next step would leave its range is held and the task re-solved with the others (clamping
+   loop); q_d is integrated, q̈_d is the backward difference of q̇_d.
+2. **Controller** (the inner loop, thesis eqs. 22–23) with a disturbance observer:
+   τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m) − d̂, where d̂ estimates what the
+   model does not explain (an unmodelled payload), see :mod:`stableds.sim.controller`.
 3. **Robot dynamics** from roboticstoolbox: q̈ = M_p⁻¹(τ + Jᵀ F_ext − C_p q̇ − g_p), integrated
    with semi-implicit Euler or RK4 (torque held over the step; the RK4 is the tableau stepper
    of :func:`stableds.rollout.explicit_rk_stages`). The plant is the controller's model unless
@@ -20,13 +26,23 @@ One control period (``dt``, 1 kHz by default) does, as in the Simulink model of 
 4. **Stop** (thesis sec. 4.3.6): when the measured end effector is within ``tol`` of the
    target (and, for a pose DS, within ``angle_tol`` of its orientation), or at ``t_max``.
 
-Runs share the point rollouts' vocabulary (:mod:`stableds.rollout`): the status is a
-:class:`~stableds.rollout.RolloutStatus` (CONVERGED, MAX_STEPS at ``t_max``, DIVERGED), and
-perturbations are the same objects: a :class:`~stableds.rollout.Wrench` pushes the end
-effector (F_ext above), a :class:`~stableds.rollout.Force` adds a velocity to the DS's desired
-end-effector velocity, a :class:`~stableds.rollout.Hold` stops the desired motion on its
-window. A :class:`~stableds.rollout.Push` (a jump of the state) and a
-:class:`~stableds.rollout.MovingTarget` have no arm counterpart and are refused.
+Runs share the point rollouts' vocabulary (:mod:`stableds.rollout`). The status is a
+:class:`~stableds.rollout.RolloutStatus` (CONVERGED, MAX_STEPS at ``t_max``, DIVERGED), judged,
+as for points, only once every perturbation is over. The perturbations are the same objects
+with the same meaning, applied to the end effector (a position, or a pose with twists
+(v, ω) for a pose DS):
+
+* :class:`~stableds.rollout.Push` — the end effector jumps by ``offset`` (3,) (or (6,):
+  position offset and world-frame rotation vector) at ``time``: the joints are moved there by
+  Newton steps of the differential IK, velocities kept (a spatial perturbation);
+* :class:`~stableds.rollout.Force` — an extra velocity added to the DS's desired
+  end-effector velocity on its window;
+* :class:`~stableds.rollout.Hold` — the desired motion stops on its window (a temporal
+  perturbation);
+* :class:`~stableds.rollout.MovingTarget` — the target moves by ``offset`` and the field is
+  shifted with it, f(x − δ(t)), exactly as in :func:`~stableds.rollout.rollout`;
+* :class:`~stableds.rollout.Wrench` — a physical push: an external force (and moment) on the
+  end effector, F_ext above (arms only).
 """
 
 from __future__ import annotations
@@ -44,25 +60,37 @@ from .._validation import (
     check_positive_float,
 )
 from ..ds.base import DynamicalSystem
+from ..ds.spaces import PoseSpace
 from ..exceptions import DataError
 from ..math import quaternion as quat
 from ..rollout import (
     ALL_PERTURBATIONS,
     RK4,
+    EuclideanSpace,
     Force,
     Hold,
+    MovingTarget,
+    Push,
     RolloutStatus,
     Wrench,
+    _Schedule,
     explicit_rk_stages,
 )
 from . import _backend
 from .arms import Arm
-from .controller import Gains, clamp_joint_velocity, computed_torque, desired_joint_velocity
+from .controller import (
+    Gains,
+    clamp_joint_velocity,
+    computed_torque,
+    damped_pseudoinverse,
+    desired_joint_velocity,
+    observe_disturbance,
+)
 
 __all__ = ["ArmRun", "JointTrackingRun", "simulate_arm", "simulate_many",
            "track_joint_trajectory", "check_arm_perturbations", "REFERENCES", "INTEGRATORS"]
 
-REFERENCES = ("desired", "measured")
+REFERENCES = ("measured", "desired")
 INTEGRATORS = ("semi-implicit", "rk4")
 JOINT_LIMITS = ("enforce", "ignore")
 #: Joint speeds above this (rad/s) are taken as a numerically diverged simulation.
@@ -87,13 +115,14 @@ class ArmRun:
     q_desired, qd_desired : ndarray (T, n)
         Desired joint angles and velocities from the DS through IK.
     tau : ndarray (T, n)
-        Commanded joint torques (N·m).
+        Commanded joint torques (N·m), the observer's compensation included.
     ee_measured, ee_desired : ndarray (T, 3)
         Measured and desired end-effector positions (workspace units).
     target : ndarray (3,)
-        Target position (workspace units).
+        Target position (workspace units) at the end of the run (moved by any
+        :class:`~stableds.rollout.MovingTarget`).
     distance : ndarray (T,)
-        ‖ee_measured − target‖ (workspace units).
+        ‖ee_measured − target‖ (workspace units), to the target of the moment.
     quat_measured, quat_desired : ndarray (T, 4) or None
         End-effector orientations (w, x, y, z) for pose runs.
     target_quaternion : ndarray (4,) or None
@@ -104,8 +133,13 @@ class ArmRun:
         was made with ``joint_limits="ignore"``, see :attr:`max_limit_violation`.
     tol, angle_tol : float
         Stop tolerances used (workspace units, rad).
-    perturbations : tuple of Wrench, Force, Hold
+    perturbations : tuple of Push, Force, Hold, MovingTarget, Wrench
     dt : float
+    settings : dict
+        reference, integrator, payload, gains and joint_limits of the run.
+    disturbance : ndarray (T, n) or None
+        The disturbance observer's estimate d̂ (N·m) used at each step (zeros with
+        ``Gains(observer=0)``).
     """
 
     arm: str
@@ -130,6 +164,7 @@ class ArmRun:
     angle_tol: float | None = None
     perturbations: tuple = ()
     settings: dict = field(default_factory=dict)
+    disturbance: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -261,7 +296,7 @@ class _Recorder:
         size = n_steps + 1
         self.k = 0
         self.arrays = {name: np.empty((size, n)) for name in
-                       ("q", "qd", "q_desired", "qd_desired", "tau")}
+                       ("q", "qd", "q_desired", "qd_desired", "tau", "disturbance")}
         for name in ("ee_measured", "ee_desired"):
             self.arrays[name] = np.empty((size, 3))
         self.arrays["distance"] = np.empty(size)
@@ -294,6 +329,36 @@ def _ee_state(arm: Arm, q: np.ndarray, pose: bool, q_ref: np.ndarray | None
     return pos, qt
 
 
+def _reach(arm: Arm, q: np.ndarray, goal: np.ndarray, pose: bool, gains: Gains, what: str,
+           *, max_iter: int = 100, tol: float = 1e-10) -> np.ndarray:
+    """Joint angles near ``q`` whose end effector is at ``goal`` (3,) or (7,): Newton steps
+    q ← q + J⁺_λ e of the differential IK, e the task error in SI units (the position error,
+    and the rotation vector of q_goal ⊗ q⁻¹ for a pose).
+
+    Raises
+    ------
+    DataError
+        The steps do not reach ``goal`` (out of the arm's reach or across a singularity).
+    """
+    q = q.copy()
+    rows = slice(0, 6 if pose else 3)
+    err = np.inf
+    for _ in range(max_iter):
+        pos, qt = _ee_state(arm, q, pose, goal[3:] if pose else None)
+        e = (goal[:3] - pos) * arm.length_unit
+        if pose:
+            r = quat.multiply(goal[3:], quat.conjugate(qt))
+            e = np.concatenate([e, quat.rotation_vector(r if r[0] >= 0 else -r)])
+        err = float(np.linalg.norm(e))
+        if err < tol:
+            return q
+        J = arm.jacobian(q)[rows]
+        q = q + damped_pseudoinverse(J, gains.damping, gains.singular_threshold) @ e
+    raise DataError(
+        f"{what} moves the end effector where the arm cannot follow (IK residual {err:.2e}); "
+        f"{arm.describe_reach()}. Use a smaller offset.")
+
+
 def _angle(p: np.ndarray, q: np.ndarray) -> float:
     """Geodesic angle (rad) between unit quaternions, 4 atan2(‖q − sp‖, ‖q + sp‖), s = ±1 the
     sign of ⟨p, q⟩: the half-angle φ between the 4-vectors has tan(φ/2) = ‖q − sp‖/‖q + sp‖
@@ -306,7 +371,7 @@ def _angle(p: np.ndarray, q: np.ndarray) -> float:
 def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: float = 10.0,
                  tol: float | None = None, angle_tol: float = 0.02,
                  gains: Gains | None = None, perturbations: Sequence[Any] = (),
-                 reference: str = "desired", integrator: str = "semi-implicit",
+                 reference: str = "measured", integrator: str = "semi-implicit",
                  payload: float = 0.0, joint_limits: str = "enforce") -> ArmRun:
     """Drive ``arm`` from ``start`` with the DS ``model`` until it reaches the model's target.
 
@@ -330,14 +395,15 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
         Stop angle (rad) to the target orientation, pose runs only.
     gains : Gains, optional
         Controller and IK gains (default :class:`Gains()`).
-    perturbations : sequence of Wrench, Force, Hold
-        :class:`~stableds.rollout.Wrench`: an external push on the end effector;
-        :class:`~stableds.rollout.Force`: an extra desired end-effector velocity (3,) or
-        (linear, angular) (6,) for a pose DS; :class:`~stableds.rollout.Hold`: the desired
-        motion stops on the window.
-    reference : {"desired", "measured"}
-        Evaluate the DS on the integrated desired state (the thesis' scheme) or restart the
-        desired state from the measured one at each step (re-plans after disturbances).
+    perturbations : sequence of Push, Force, Hold, MovingTarget, Wrench
+        The point rollouts' perturbations applied to the end effector (module docstring):
+        vectors of size 3 for a position DS; 6 (position, rotation vector / linear, angular
+        velocity) for a pose DS; a Wrench force (3,) or wrench (6,) in N, N·m.
+    reference : {"measured", "desired"}
+        ``"measured"`` (default): the DS reads the measured end-effector state at every step,
+        the outer loop of the thesis' Figure 2, and re-plans after a disturbance.
+        ``"desired"``: the DS runs on its own integrated desired state and the controller
+        pulls the arm back to that path.
     integrator : {"semi-implicit", "rk4"}
         Fixed-step integrator of the forward dynamics.
     payload : float
@@ -355,12 +421,13 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
     Raises
     ------
     DataError
-        Start or target outside the reachable workspace (or not reachable by IK), start of the
-        wrong dimension, model output of the wrong shape, a Wrench or Force of the wrong size.
+        Start or target (also a moved target) outside the reachable workspace (or not
+        reachable by IK), start of the wrong dimension, model output of the wrong shape, a
+        perturbation vector of the wrong size, a Push the arm cannot follow.
     ValueError
         Bad settings (non-positive dt/t_max/tol, unknown options).
     TypeError
-        A perturbation the arm cannot apply (Push, MovingTarget, other objects).
+        An object that is not a perturbation.
     ImportError
         roboticstoolbox-python is missing (``pip install "stableds[robot]"``).
     """
@@ -378,29 +445,47 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
     arm.inverse_kinematics(target, name="target")
     q0 = arm.inverse_kinematics(start_arr, name="start")
     f = _velocity_function(model)
-    perts = check_arm_perturbations(perturbations, n_task=6 if pose else 3)
+    perts = check_arm_perturbations(perturbations, n_task=6 if pose else 3, arm=arm,
+                                    target=target)
     loop = _ClosedLoop(arm, f, target, pose, cfg, perts)
     return loop.run(q0)
 
 
-def check_arm_perturbations(perturbations: Any, *, n_task: int) -> tuple:
-    """The perturbations an arm run applies, checked: Wrench, Force and Hold objects.
+def _task_space(pose: bool) -> Any:
+    """The state space of the end-effector task: positions, or poses with twists."""
+    return PoseSpace() if pose else EuclideanSpace()
+
+
+def check_arm_perturbations(perturbations: Any, *, n_task: int, arm: Arm | None = None,
+                            target: Any = None) -> tuple:
+    """The perturbations an arm run applies, checked: the point rollouts' kinds and Wrench.
 
     Parameters
     ----------
-    perturbations : Wrench, Force, Hold or a sequence of them
+    perturbations : Push, Force, Hold, MovingTarget, Wrench or a sequence of them
     n_task : int
-        3 for a position run, 6 for a pose run.
+        3 for a position run, 6 for a pose run (the size of a twist).
+    arm : Arm, optional
+    target : array-like (3,) or (7,), optional
+        With ``arm``: the model's target, so that the target moved by every MovingTarget is
+        checked to be reachable.
 
     Raises
     ------
     DataError
-        A Wrench with a moment on a position run, or a Force of the wrong size.
+        A vector of the wrong size: a Wrench with a moment on a position run, a Push,
+        Force or MovingTarget not of size ``n_task``; a moved target out of the arm's reach.
     TypeError
-        A Push, a MovingTarget or an object that is not a perturbation.
+        An object that is not a perturbation.
     """
     if isinstance(perturbations, ALL_PERTURBATIONS):
         perturbations = [perturbations]
+    what = "position (3,)" if n_task == 3 else \
+        "pose (6,): position offset and world-frame rotation vector"
+    vectors = {Push: ("offset", f"an end-effector jump of a {what}"),
+               Force: ("velocity", f"an extra desired end-effector velocity of shape "
+                                   f"({n_task},)"),
+               MovingTarget: ("offset", f"a target displacement of a {what}")}
     out = []
     for i, p in enumerate(perturbations):
         if isinstance(p, Wrench):
@@ -408,17 +493,25 @@ def check_arm_perturbations(perturbations: Any, *, n_task: int) -> tuple:
                 raise DataError(
                     f"perturbations[{i}] (Wrench) has {p.force.shape[0]} values but a position "
                     "run takes a force (3,); drop the moment or use a pose DS.")
-        elif isinstance(p, Force):
-            if p.velocity.shape != (n_task,):
+        elif type(p) in vectors:
+            name, meaning = vectors[type(p)]
+            value = getattr(p, name)
+            if value.shape != (n_task,):
                 raise DataError(
-                    f"perturbations[{i}] (Force) adds a desired end-effector velocity of "
-                    f"shape ({n_task},); got {p.velocity.shape}.")
+                    f"perturbations[{i}] ({type(p).__name__}) on an arm is {meaning}; got "
+                    f"{name} of shape {value.shape}.")
         elif not isinstance(p, Hold):
             raise TypeError(
-                f"perturbations[{i}] is a {type(p).__name__}; an arm run takes Wrench (a push "
-                "on the end effector), Force (an extra desired velocity) or Hold. A Push or "
-                "MovingTarget has no arm counterpart.")
+                f"perturbations[{i}] is a {type(p).__name__}; an arm run takes the rollout "
+                "perturbations Push, Force, Hold, MovingTarget and Wrench (stableds.rollout).")
         out.append(p)
+    moves = [p for p in out if isinstance(p, MovingTarget)]
+    if moves and arm is not None and target is not None:
+        target = as_float_array(target, "target", ndim=1)
+        moved = _task_space(n_task == 6).translate(target[None, :],
+                                                   sum(p.offset for p in moves))[0]
+        arm.inverse_kinematics(moved, name="the moved target (the model's target + every "
+                                            "target@ offset)")
     return tuple(out)
 
 
@@ -470,11 +563,15 @@ class _ClosedLoop:
         self.arm, self.f, self.pose, self.cfg = arm, f, pose, cfg
         self.perturbations = perturbations
         self.wrenches = [p for p in perturbations if isinstance(p, Wrench)]
-        self.forces = [p for p in perturbations if isinstance(p, Force)]
-        self.holds = [p for p in perturbations if isinstance(p, Hold)]
-        self.target_pos = target[:3]
-        self.target_quat = quat.normalize(target[3:]) if pose else None
         self.n_task = 6 if pose else 3
+        self.space = _task_space(pose)
+        # the point rollouts' schedule: same windows, same push times, same target motion
+        self.schedule = _Schedule([p for p in perturbations if not isinstance(p, Wrench)],
+                                  self.space, len(target), self.n_task)
+        self.quiet = max((p.end for p in perturbations), default=0.0)
+        self.target = np.array(target, dtype=float)
+        if pose:
+            self.target[3:] = quat.normalize(target[3:])
         self.rows = slice(0, self.n_task)
         self.unit = arm.length_unit
         self.kp, self.kd = cfg.gains.for_joints(arm.n_joints)
@@ -482,21 +579,35 @@ class _ClosedLoop:
         self.plant = _Plant(arm, cfg.payload, cfg.integrator, cfg.dt)
         self.limits = arm.joint_limits if cfg.joint_limits == "enforce" else None
 
+    @property
+    def target_pos(self) -> np.ndarray:
+        return self.target[:3]
+
+    @property
+    def target_quat(self) -> np.ndarray | None:
+        return self.target[3:] if self.pose else None
+
+    def state(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """End-effector state x (3,) or (7,), its position and its quaternion (or None)."""
+        pos, qt = _ee_state(self.arm, q, self.pose, self.target_quat)
+        return (np.concatenate([pos, qt]) if self.pose else pos), pos, qt
+
     def desired(self, q_d: np.ndarray, t: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """q̇_d from the DS at FK(q_d) at time t, and the desired end-effector state."""
-        pos, qt = _ee_state(self.arm, q_d, self.pose, self.target_quat)
-        x = np.concatenate([pos, qt]) if self.pose else pos
-        v = self.f(x)
+        x, pos, qt = self.state(q_d)
+        delta = self.schedule.delta(t, t)
+        x_eval = x if delta is None else self.space.translate(x[None, :], -delta)[0]
+        v = self.f(x_eval)
         if v.shape != (self.n_task,):
             raise DataError(
                 f"the model returned velocities of shape {v.shape}; expected "
                 f"({6 if self.pose else 3},) for a {'pose' if self.pose else 'position'} DS.")
         task = v.copy()
-        for p in self.forces:
-            if p.start <= t < p.end:
-                task = task + p.velocity
-        if any(p.start <= t < p.end for p in self.holds):
+        extra = self.schedule.force(t)
+        if extra is not None:
+            task = task + extra
+        if self.schedule.held(t):
             task = np.zeros_like(task)
         task[:3] *= self.unit
         J = self.arm.jacobian(q_d)[self.rows]
@@ -506,6 +617,13 @@ class _ClosedLoop:
                                         self.cfg.dt)
         return qd_d, pos, qt
 
+    def jump(self, q: np.ndarray, push: Push) -> np.ndarray:
+        """Joint angles that put the end effector at retract(x(q), offset): a Push."""
+        x, _, _ = self.state(q)
+        goal = self.space.retract(x[None, :], push.offset[None, :], 1.0)[0]
+        return _reach(self.arm, q, goal, self.pose, self.cfg.gains,
+                      f"the Push at t = {push.time:g} s by {np.round(push.offset, 6).tolist()}")
+
     def run(self, q0: np.ndarray) -> ArmRun:
         cfg, arm = self.cfg, self.arm
         n = arm.n_joints
@@ -513,16 +631,24 @@ class _ClosedLoop:
         q, qd = q0.copy(), np.zeros(n)
         q_d = q0.copy()
         qd_d_prev = None
+        d_hat = np.zeros(n)
+        gains = cfg.gains
+        base_target = self.target.copy()
         status = RolloutStatus.MAX_STEPS
         for k in range(cfg.n_steps + 1):
             t = k * cfg.dt
+            for push in self.schedule.due_pushes(t + 0.5 * cfg.dt):
+                q = self.jump(q, push)
+            delta = self.schedule.delta(t, t)
+            if delta is not None:
+                self.target = self.space.translate(base_target[None, :], delta)[0]
             if cfg.reference == "measured":
                 q_d = q.copy()
             qd_d, pos_d, quat_d = self.desired(q_d, t)
             qdd_d = np.zeros(n) if qd_d_prev is None else (qd_d - qd_d_prev) / cfg.dt
             pos_m, quat_m = _ee_state(arm, q, self.pose, self.target_quat)
             M, h = arm.dynamics(q, qd)
-            tau = computed_torque(M, h, q, qd, q_d, qd_d, qdd_d, self.kp, self.kd)
+            tau = computed_torque(M, h, q, qd, q_d, qd_d, qdd_d, self.kp, self.kd) - d_hat
             dist = float(np.linalg.norm(pos_m - self.target_pos))
             extra = {}
             reached = dist < cfg.tol
@@ -532,8 +658,8 @@ class _ClosedLoop:
                          "orientation_error": err}
                 reached = reached and err < cfg.angle_tol
             rec.add(q=q, qd=qd, q_desired=q_d, qd_desired=qd_d, tau=tau, ee_measured=pos_m,
-                    ee_desired=pos_d, distance=dist, **extra)
-            if reached:
+                    ee_desired=pos_d, distance=dist, disturbance=d_hat, **extra)
+            if reached and t >= self.quiet:
                 status = RolloutStatus.CONVERGED
                 break
             if k == cfg.n_steps:
@@ -544,10 +670,13 @@ class _ClosedLoop:
                     J = arm.jacobian(q)[: push.force.shape[0]]
                     tau_total = tau_total + J.T @ push.force
             cached = (M, h) if cfg.payload == 0.0 else None
-            q, qd = self.plant.step(q, qd, tau_total, cached)
-            if _diverged(q, qd):
+            q_next, qd_next = self.plant.step(q, qd, tau_total, cached)
+            if _diverged(q_next, qd_next):
                 status = RolloutStatus.DIVERGED
                 break
+            d_hat = observe_disturbance(d_hat, M, h, qd, qd_next, tau, gain=gains.observer,
+                                        dt=cfg.dt, limit=gains.observer_limit)
+            q, qd = q_next, qd_next
             q_d = q_d + cfg.dt * qd_d
             qd_d_prev = qd_d
         return self._result(rec, status)
@@ -573,7 +702,8 @@ def track_joint_trajectory(arm: Arm, reference: Callable[[float], tuple[Any, Any
                            t_max: float, dt: float = 1e-3, gains: Gains | None = None,
                            q0: Any = None, integrator: str = "semi-implicit",
                            payload: float = 0.0) -> JointTrackingRun:
-    """Run the computed-torque controller on a given joint trajectory.
+    """Run the computed-torque controller (with its disturbance observer) on a given joint
+    trajectory.
 
     Parameters
     ----------
@@ -602,20 +732,24 @@ def track_joint_trajectory(arm: Arm, reference: Callable[[float], tuple[Any, Any
     if q.shape != (n,):
         raise DataError(f"q0 must hold {n} joint angles; got shape {q.shape}.")
     qd = np.zeros(n)
+    d_hat = np.zeros(n)
     rec = {name: [] for name in ("q", "qd", "q_desired", "qd_desired", "tau")}
     status = RolloutStatus.MAX_STEPS
     for k in range(cfg.n_steps + 1):
         q_des, qd_des, qdd_des = (np.asarray(v, dtype=float) for v in reference(k * cfg.dt))
         M, h = arm.dynamics(q, qd)
-        tau = computed_torque(M, h, q, qd, q_des, qd_des, qdd_des, kp, kd)
+        tau = computed_torque(M, h, q, qd, q_des, qd_des, qdd_des, kp, kd) - d_hat
         for name, value in zip(rec, (q, qd, q_des, qd_des, tau), strict=True):
             rec[name].append(value)
         if k == cfg.n_steps:
             break
-        q, qd = plant.step(q, qd, tau, (M, h) if cfg.payload == 0.0 else None)
-        if _diverged(q, qd):
+        q_next, qd_next = plant.step(q, qd, tau, (M, h) if cfg.payload == 0.0 else None)
+        if _diverged(q_next, qd_next):
             status = RolloutStatus.DIVERGED
             break
+        d_hat = observe_disturbance(d_hat, M, h, qd, qd_next, tau, gain=cfg.gains.observer,
+                                    dt=cfg.dt, limit=cfg.gains.observer_limit)
+        q, qd = q_next, qd_next
     arrays = {name: np.array(v) for name, v in rec.items()}
     return JointTrackingRun(times=cfg.dt * np.arange(len(arrays["q"])), status=status,
                             **arrays)
