@@ -5,7 +5,13 @@ Targets (issue "Robot arms driven by the learned DS"): the 3-joint thesis arm â‰
 every run simulates the full 10 s (10 001 control steps). Wall and CPU (process) time are both
 printed: on a shared machine wall time includes waiting for the CPU.
 
-Run: python benchmarks/bench_sim.py [--repeats N]
+``--section perturb`` (issue 17): the thesis arm from the first demo start under each
+perturbation kind of ``--perturb`` (push, force, hold, target, wrench), in the measured loop
+(the default) and the desired loop: status, arrival time, peak jerk, and one figure per
+perturbation (distance to the target over time, both loops) in benchmarks/sim/; then the
+1 kg unmodelled payload with and without the disturbance observer (final distance at rest).
+
+Run: python benchmarks/bench_sim.py [--repeats N] [--section timing|perturb|all]
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ import argparse
 import statistics
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -22,8 +29,10 @@ from stableds.data.pose import make_pose_dataset
 from stableds.demos import subsample
 from stableds.ds.lpvds import LPVDS
 from stableds.ds.pose import PoseDS
-from stableds.rollout import Wrench
-from stableds.sim import PandaArm, ThesisArm, simulate_arm
+from stableds.rollout import Force, Hold, MovingTarget, Push, Wrench
+from stableds.sim import Gains, PandaArm, ThesisArm, simulate_arm
+
+FIGURES = Path(__file__).resolve().parent / "sim"
 
 T_SIM = 10.0
 DT = 1e-3
@@ -46,14 +55,73 @@ def _report(label: str, walls: list[float], cpus: list[float], run, target: floa
     ok = "PASS" if med <= target else "FAIL"
     print(f"{label:<46} steps={steps:6d} wall best={best:6.2f}s median={med:6.2f}s "
           f"cpu median={statistics.median(cpus):6.2f}s  {1e6 * med / steps:6.0f} us/step  "
-          f"target <= {target:g}s: {ok}")
+          f"target <= {target:g}s: {ok}  peak jerk {run.peak_jerk:.3g} m/s^3")
+
+
+def perturbations_section() -> None:
+    from stableds.io import save_figure
+    from stableds.plotting import plot_distance
+
+    demos = load_builtin("thesis3d")
+    model = LPVDS(constraint="qlf", n_components=4).fit(subsample(demos, 4))
+    arm = ThesisArm()
+    start = demos.starts[0]
+    calm = simulate_arm(model, arm, start, t_max=30.0, reference="desired")
+    k = int(round(1.0 / calm.dt))
+    toward = demos.attractor - calm.ee_measured[k]
+    toward = toward / np.linalg.norm(toward)
+    cases = {
+        "none": [],
+        "wrench": [Wrench(start=1.0, duration=0.2, force=60.0 * toward)],
+        "push": [Push(time=1.0, offset=[4.0, -3.0, 2.0])],
+        "force": [Force(start=1.0, duration=0.5, velocity=[0.0, 0.0, 10.0])],
+        "hold": [Hold(start=1.0, duration=1.0)],
+        "target": [MovingTarget(start=1.0, duration=1.0, offset=[5.0, 0.0, 3.0])],
+    }
+    FIGURES.mkdir(exist_ok=True)
+    print(f"{'perturbation':<12} {'loop':<9} {'status':<10} {'arrival [s]':>11} "
+          f"{'final [cm]':>10} {'peak jerk [m/s^3]':>18}")
+    for name, perts in cases.items():
+        runs = []
+        for reference in ("measured", "desired"):
+            run = simulate_arm(model, arm, start, t_max=30.0, reference=reference,
+                               perturbations=perts)
+            runs.append(run)
+            print(f"{name:<12} {reference:<9} {run.status.value:<10} {run.duration:11.3f} "
+                  f"{run.final_distance:10.3f} {run.peak_jerk:18.3g}")
+        fig = plot_distance(runs, unit="cm", title=f"thesis arm, {name}: run 1 measured loop, "
+                                                   "run 2 desired loop")
+        save_figure(fig, FIGURES / f"arm3_{name}.png", overwrite=True, dpi=110)
+    print(f"figures in {FIGURES}/")
+    start4 = demos.starts[4]
+    for reference in ("measured", "desired"):
+        for label, gains in (("observer", Gains()), ("no observer", Gains(observer=0.0))):
+            run = simulate_arm(model, arm, start4, t_max=20.0, tol=1e-12, payload=1.0,
+                               reference=reference, gains=gains)
+            print(f"arm3 1 kg payload, {reference:<8} loop, {label:<11}: final distance "
+                  f"{10 * run.final_distance:8.4f} mm after 20 s")
+    pose_demos = make_pose_dataset(n_demos=4, n_samples=60)
+    model7 = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
+                    orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(pose_demos)
+    start7 = np.concatenate([pose_demos.positions[0][0], pose_demos.quaternions[0][0]])
+    for label, gains in (("observer", Gains()), ("no observer", Gains(observer=0.0))):
+        run = simulate_arm(model7, PandaArm(), start7, t_max=10.0, tol=1e-12, payload=1.0,
+                           gains=gains)
+        print(f"panda 1 kg payload, measured loop, {label:<11}: final distance "
+              f"{1000 * run.final_distance:8.4f} mm, orientation "
+              f"{np.degrees(run.orientation_error[-1]):.4f} deg after 10 s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--section", choices=["timing", "perturb", "all"], default="all")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
+    if args.section in ("perturb", "all"):
+        perturbations_section()
+    if args.section == "perturb":
+        return
 
     demos = load_builtin("thesis3d")
     model3 = LPVDS(constraint="qlf", n_components=4).fit(subsample(demos, 4))

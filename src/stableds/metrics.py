@@ -48,6 +48,7 @@ __all__ = [
     "evaluate_pose",
     "pose_errors",
     "pose_time_to_tolerance",
+    "field_turn_along",
     "ZERO_VELOCITY_FRACTION",
 ]
 
@@ -854,3 +855,60 @@ def pose_time_to_tolerance(result: RolloutResult, *, position_tol: float, angle_
             bad = np.flatnonzero(~ok)
             out[i] = t[0] if bad.size == 0 else t[bad[-1] + 1]
     return out
+
+
+# -- smoothness of the learned field ----------------------------------------------------------
+def field_turn_along(model: Any, path: Any, *, step: float, exclude_radius: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Turning angle of the field's direction between points ``step`` apart along ``path``.
+
+    The polyline ``path`` is resampled at arc-length spacing ``step``; at consecutive points
+    p_i, p_{i+1} the angle between f(p_i) and f(p_{i+1}) is how far the learned field turns its
+    direction over that step — a turn of many degrees within a millimetre is a jerk on a robot
+    that follows the field.
+
+    Parameters
+    ----------
+    model : fitted DS
+        ``predict`` (n, d) → (n, d) (a position DS).
+    path : array-like (T, d)
+        A demonstration (or any curve) in the model's units.
+    step : float
+        Arc-length spacing of the samples (e.g. 1 mm in the data's units).
+    exclude_radius : float
+        Pairs with a point closer than this to ``model.attractor_`` get NaN: at the target the
+        field vanishes and its direction is undefined.
+
+    Returns
+    -------
+    angles : ndarray (n − 1,)
+        Turning angles in degrees (NaN where excluded or where the field vanishes).
+    points : ndarray (n, d)
+        The resampled points.
+
+    Raises
+    ------
+    DataError
+        ``path`` is not a (T, d) array with T >= 2 and positive length.
+    ValueError
+        ``step`` is not positive.
+    """
+    P = _curve(path, "path")
+    step = check_positive_float(step, "step")
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if len(P) < 2 or s[-1] <= 0:
+        raise DataError("path must hold at least two distinct points (T >= 2, positive length).")
+    grid = np.arange(0.0, s[-1] + 0.5 * step, step)
+    points = np.column_stack([np.interp(grid, s, P[:, j]) for j in range(P.shape[1])])
+    V = np.asarray(model.predict(points), dtype=float)
+    speed = np.linalg.norm(V, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        U = V / speed[:, None]
+        cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
+    angles = np.degrees(np.arccos(cos))
+    if exclude_radius > 0:
+        near = np.linalg.norm(points - np.asarray(model.attractor_, float), axis=1) \
+            < exclude_radius
+        angles[near[:-1] | near[1:]] = np.nan
+    return angles, points

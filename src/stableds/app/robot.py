@@ -336,13 +336,15 @@ def _integrator(name: str | None) -> str:
 
 # -- results -------------------------------------------------------------------------------------
 def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
-    """One line on a run: status, duration, final distance (and orientation error, push)."""
+    """One line on a run: status, duration, final distance (and orientation error), the peak
+    jerk of the end effector and the perturbations."""
     u = f" {unit}" if unit else ""
     parts = [f"run {index + 1}: {run.status.value} after {run.duration:.3f} s, final distance "
              f"{run.final_distance:.4g}{u} (tol {run.tol:g}{u})"]
     if run.orientation_error is not None:
         parts.append(f"orientation error {run.orientation_error[-1]:.4g} rad "
                      f"(tol {run.angle_tol:g})")
+    parts.append(f"peak jerk {run.peak_jerk:.4g} m/s^3")
     for p in run.perturbations:
         parts.append(_describe(p, run.duration))
     violation = run.max_limit_violation

@@ -5,7 +5,9 @@ Every function takes a sequence of runs (or one run) and returns a
 :class:`matplotlib.figure.Figure` built without pyplot. Runs keep one colour across all
 figures (``tab10`` without its orange, which marks pushes); measured quantities are solid
 lines and the desired ones (from the DS through inverse kinematics) dashed. A push window
-(:attr:`ArmRun.push`) is shaded orange on the time plots and drawn orange on the paths.
+(:attr:`ArmRun.push`) is shaded orange on the time plots and drawn orange on the paths; the
+windows of the other perturbations (force, hold, moving target) are shaded grey and a state
+jump (push@, :class:`~stableds.rollout.Push`) is a vertical dotted line.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ __all__ = [
 ]
 
 PUSH_COLOR = "tab:orange"
+WINDOW_COLOR = "0.6"
 _AXES = ("x", "y", "z")
 
 
@@ -70,6 +73,12 @@ def _legend_handles(runs: list[Any], colors: list, *, styles: bool = True) -> li
                     Line2D([], [], color="0.3", lw=1.2, ls="--", label="desired")]
     if any(r.push is not None for r in runs):
         handles.append(Patch(color=PUSH_COLOR, alpha=0.3, label="push"))
+    kinds = sorted({type(p).__name__ for r in runs for p in getattr(r, "perturbations", ())
+                    if hasattr(p, "duration") and not hasattr(p, "force")})
+    if kinds:
+        handles.append(Patch(color=WINDOW_COLOR, alpha=0.3, label=", ".join(kinds).lower()))
+    if any(not hasattr(p, "duration") for r in runs for p in getattr(r, "perturbations", ())):
+        handles.append(Line2D([], [], color="0.2", ls=":", lw=1.2, label="jump (push@)"))
     return handles
 
 
@@ -85,6 +94,18 @@ def _shade_pushes(ax: Any, runs: list[Any]) -> None:
             continue
         seen.add((push.start, push.end))
         ax.axvspan(push.start, push.end, color=PUSH_COLOR, alpha=0.25, lw=0)
+    for run in runs:
+        for p in getattr(run, "perturbations", ()):
+            if p is run.push or hasattr(p, "force"):
+                continue
+            key = (type(p).__name__, p.start if hasattr(p, "start") else p.time, p.end)
+            if key in seen:
+                continue
+            seen.add(key)
+            if hasattr(p, "duration") and p.duration > 0:
+                ax.axvspan(p.start, p.end, color=WINDOW_COLOR, alpha=0.2, lw=0)
+            else:
+                ax.axvline(key[1], color="0.2", ls=":", lw=1.2)
 
 
 def _push_mask(run: Any) -> np.ndarray | None:

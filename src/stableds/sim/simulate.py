@@ -136,7 +136,7 @@ class ArmRun:
     perturbations : tuple of Push, Force, Hold, MovingTarget, Wrench
     dt : float
     settings : dict
-        reference, integrator, payload, gains and joint_limits of the run.
+        reference, integrator, payload, gains, joint_limits and the arm's length_unit.
     disturbance : ndarray (T, n) or None
         The disturbance observer's estimate d̂ (N·m) used at each step (zeros with
         ``Gains(observer=0)``).
@@ -190,6 +190,26 @@ class ArmRun:
         """Largest excursion (rad) of a measured joint beyond its limits; 0 if none."""
         low, high = self.joint_limits
         return float(max(0.0, np.max(low - self.q), np.max(self.q - high)))
+
+    @property
+    def jerk(self) -> np.ndarray:
+        """‖d³x/dt³‖ (T − 3,) of the measured end effector in m/s³, from third differences
+        of :attr:`ee_measured` (entry k spans steps k..k+3). Spans that contain a
+        :class:`~stableds.rollout.Push` (a jump of the state, where jerk is undefined) are NaN.
+        """
+        x = self.ee_measured * self.settings.get("length_unit", 1.0)
+        j = np.linalg.norm(np.diff(x, n=3, axis=0), axis=1) / self.dt**3
+        for p in self.perturbations:
+            if isinstance(p, Push):
+                k = int(np.searchsorted(self.times, p.time - 0.5 * self.dt))
+                j[max(0, k - 3):k + 1] = np.nan
+        return j
+
+    @property
+    def peak_jerk(self) -> float:
+        """Largest :attr:`jerk` of the run (m/s³), Push jumps left out; NaN if too short."""
+        j = self.jerk
+        return float(np.nanmax(j)) if np.isfinite(j).any() else float("nan")
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -692,6 +712,7 @@ class _ClosedLoop:
             angle_tol=cfg.angle_tol if self.pose else None,
             perturbations=self.perturbations,
             settings={"reference": cfg.reference, "integrator": cfg.integrator,
+                      "length_unit": self.arm.length_unit,
                       "payload": cfg.payload, "gains": cfg.gains,
                       "joint_limits": cfg.joint_limits},
             **data)
