@@ -15,7 +15,7 @@ from stableds.data.pose import POSE_ATTRACTOR, load_pose_demos, make_pose_datase
 from stableds.demos import Demonstrations
 from stableds.ds.gmr import GMRDS
 from stableds.ds.lpvds import LPVDS
-from stableds.ds.pose import PoseCertificate, PoseDS
+from stableds.ds.pose import SYNC_BOUNDS, PoseCertificate, PoseDS, synchronization_factor
 from stableds.ds.quaternion import QuaternionDS
 from stableds.ds.seds import SEDS
 from stableds.ds.spaces import PoseSpace, QuaternionSpace
@@ -359,7 +359,11 @@ def test_pose_predict_shapes_and_single_path(model, demos):
     single = np.array([model.predict(x) for x in X[::7]])
     assert single.shape[1] == 6 and np.allclose(single, V[::7], atol=1e-14)
     assert np.allclose(V[:, :3], model.position_.predict(X[:, :3]))
-    assert np.allclose(V[:, 3:], model.orientation_.predict(X[:, 3:]))
+    # the orientation part on the coupling's clock: same direction, rate σ(x, q)
+    free = np.hstack([model.position_.predict(X[:, :3]), model.orientation_.predict(X[:, 3:])])
+    sigma = model.clock_rate(X, free)
+    assert np.allclose(V[:, 3:], sigma[:, None] * free[:, 3:])
+    assert sigma.min() >= SYNC_BOUNDS[0] and sigma.max() <= SYNC_BOUNDS[1]
     with pytest.raises(DataError, match=r"X must have 7 columns"):
         model.predict(np.zeros(6))
     bad = demos.starts[0].copy()
@@ -454,3 +458,62 @@ def test_pose_fit_errors(demos):
         PoseDS(angle_tol=-1.0).fit(demos)
     with pytest.raises(DataError, match=r"X must be \(N, 7\) poses and X_dot \(N, 6\) twists"):
         PoseDS().fit(demos.X, demos.twists[:, :3], attractor=demos.attractor)
+
+
+# -- coupled pose: position and orientation arrive together (issue 17 item 4) -----------------
+def test_synchronization_factor_matches_the_times_to_go():
+    # position: d = 0.1 at speed 0.1 → T_p = 1·ln(100); orientation: θ = 1 at 0.5 rad/s → 2·ln(100)
+    sigma = synchronization_factor([0.1], [1.0], [0.1], [0.5], position_tol=1e-3,
+                                   angle_tol=1e-2)
+    assert sigma[0] == pytest.approx(2.0)  # the late orientation is hurried twice as fast
+    lo, hi = SYNC_BOUNDS
+    cases = synchronization_factor([0.1, 0.1, 1e-4, 0.1], [1.0, 1e-3, 1.0, 1.0],
+                                   [0.1, 0.1, 1e-4, 0.1], [1e-6, 0.5, 0.5, 1e6],
+                                   position_tol=1e-3, angle_tol=1e-2)
+    # clipped above; orientation already arrived: slowest clock; position arrived: fastest
+    np.testing.assert_allclose(cases, [hi, lo, hi, lo])
+
+
+def _arrival_gaps(model, demos):
+    from stableds.ds.spaces import PoseSpace
+    res = rollout(model, demos.starts, dt=0.01, max_steps=5000, tol=model.position_tol)
+    assert all(s is RolloutStatus.CONVERGED for s in res.status)
+    gaps = []
+    for t, X in zip(res.times, res.positions, strict=True):
+        pos, ang = PoseSpace.errors(X, res.target)
+        times = [t[np.flatnonzero(err > tol)[-1] + 1]
+                 for err, tol in ((pos, model.position_tol), (ang, model.angle_tol))]
+        gaps.append(abs(times[0] - times[1]) / max(times))
+    return np.array(gaps)
+
+
+def test_coupled_pose_arrives_together_from_the_demo_starts():
+    from stableds.data import load_builtin
+    demos = load_builtin("pose6d")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        coupled = PoseDS().fit(demos)
+    assert coupled.coupling == "time"
+    data = coupled.to_dict()
+    data["params"]["coupling"] = "none"
+    free = PoseDS.from_dict(data)  # the same learned parts, uncoupled
+    coupled_gaps, free_gaps = _arrival_gaps(coupled, demos), _arrival_gaps(free, demos)
+    assert coupled_gaps.max() <= 0.2, coupled_gaps     # within 20% of each other's time
+    assert free_gaps.max() > 0.2, free_gaps            # without the coupling they are not
+    # both certificates hold; the guaranteed rate counts the slowest clock
+    cert, free_cert = coupled.stability_certificate(), free.stability_certificate()
+    assert cert.holds and cert.orientation_scale == SYNC_BOUNDS[0]
+    assert cert.rate == pytest.approx(min(cert.position.rate,
+                                          SYNC_BOUNDS[0] * cert.orientation.rate))
+    assert free_cert.orientation_scale == 1.0 and free_cert.rate >= cert.rate
+    # the position field is untouched by the coupling
+    X = demos.X[::5]
+    np.testing.assert_array_equal(coupled.predict(X)[:, :3], free.predict(X)[:, :3])
+    # files written before the option load uncoupled (their behaviour)
+    del data["params"]["coupling"]
+    assert PoseDS.from_dict(data).coupling == "none"
+    back = io.model_from_json(io.model_to_json(coupled))
+    assert back.coupling == "time"
+    np.testing.assert_array_equal(back.predict(X), coupled.predict(X))
+    with pytest.raises(ValueError, match="coupling must be one of 'time', 'none'"):
+        PoseDS(coupling="phase").fit(demos)

@@ -67,6 +67,9 @@ class DynamicalSystem:
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = ("attractor_",)
+    #: Settings added after model files were written: a file without one loads with this
+    #: value (the behaviour it was written with) instead of the new default.
+    _legacy_params: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, *, abstract: bool = False, **kwargs: Any) -> None:
         # Only concrete classes are registered, so a model file cannot name an abstract base
@@ -167,7 +170,7 @@ class DynamicalSystem:
         if target.__name__ != data["class"]:
             raise ModelFileError(f"data describes a {data['class']}, not a {target.__name__}.")
         try:
-            model = target(**data["params"])
+            model = target(**{**target._legacy_params, **data["params"]})
         except TypeError as exc:
             raise ModelFileError(f"settings of {data['class']} do not match: {exc}") from None
         missing = [a for a in target._state_attributes if a not in data["state"]]

@@ -1,9 +1,41 @@
 """The pose dynamical system: :class:`PoseDS` on SE(3), position and orientation together.
 
 Poses are 7-vectors ``(x, y, z, qw, qx, qy, qz)`` and their velocities twists ``[v, ω]``
-(world frame). The position part is a certified Euclidean DS on ``(x, y, z)``; the orientation
-part a :class:`~stableds.ds.quaternion.QuaternionDS`. They are decoupled, so the pose
-converges when both certified parts do (:class:`PoseCertificate`).
+(world frame). The position part is a certified Euclidean DS v = f_p(x) on ``(x, y, z)``; the
+orientation part a :class:`~stableds.ds.quaternion.QuaternionDS` ω = f_o(q).
+
+Coupling: position and orientation arriving together
+----------------------------------------------------
+Learned separately, the two parts reach their tolerances at unrelated times (a large turn
+with a short reach finishes the reach first and keeps turning on the spot). With
+``coupling="time"`` (the default) the orientation runs on a state-dependent clock scheduled by
+the position's progress: ω = σ(x, q) f_o(q), with
+
+    σ = clip(T_o / T_p, σ_min, σ_max),   T_p = (d/‖v‖) ln⁺(d/tol_p),   T_o = (θ/‖ω_o‖) ln⁺(θ/tol_o),
+
+d = ‖x − x*‖, θ the angle to the target orientation, ω_o = f_o(q), ln⁺ = max(ln, 0). T_p and T_o
+are the times each part would still need to reach its tolerance if it kept decaying at its
+current local rate (‖v‖/d, ‖ω_o‖/θ): σ > 1 hurries an orientation that would arrive late,
+σ < 1 slows one that would arrive early, so that the orientation's time to go is the
+position's, T_o/σ = T_p, re-estimated at every state (a feedback, not a timing computed
+once). This is the time-scaling coupling of coupled dynamical systems (Shukla & Billard,
+"Coupled dynamical system based arm-hand grasping model for learning fast adaptation
+strategies", Robotics and Autonomous Systems 2012, where one system's state sets the other's
+pace); the orientation part is scheduled by the position state rather than by the position
+mixture's responsibilities as in the SE(3) LPV-DS of Sun, Figueroa & Billard ("SE(3)
+linear parameter varying dynamical systems for globally asymptotically stable end-effector
+control", 2024), so any certified position learner can drive it.
+
+Why both certificates still hold. The position part is unchanged, so its certificate
+(V_p with V̇_p ≤ −λ_p V_p) is untouched. The orientation part's certificate is a Lyapunov
+function V_o on the tangent space of q* with ∇V_o · f_o ≤ −λ_o V_o; the coupled field is
+σ f_o with the scalar σ ∈ [σ_min, σ_max], σ_min > 0, so ∇V_o · (σ f_o) = σ ∇V_o · f_o ≤
+−σ_min λ_o V_o: V_o still decreases along every coupled trajectory, whatever x does, at a rate
+at least σ_min λ_o (σ only re-times the orientation path, it never changes its direction).
+The pose is therefore globally asymptotically stable on the certificate's region, with the
+guaranteed rate min(λ_p, σ_min λ_o) that :attr:`PoseCertificate.rate` reports. σ is a
+continuous function of the state (the clip and ln⁺ are continuous and T_p → 0 gives σ → σ_max),
+so the coupled field stays continuous. ``coupling="none"`` keeps the two parts independent.
 """
 
 from __future__ import annotations
@@ -13,17 +45,54 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .._validation import check_is_fitted, check_positive_float
+from .._validation import check_is_fitted, check_option, check_positive_float
+from ..math import quaternion as quat
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
 from .learners import fit_certified, learner_spec, make_learner, point_function
 from .quaternion import QuaternionDS, _PoseDataDS
 from .spaces import PoseSpace
 
-__all__ = ["PoseDS", "PoseCertificate", "DEFAULT_POSITION_LEARNER"]
+__all__ = ["PoseDS", "PoseCertificate", "DEFAULT_POSITION_LEARNER", "COUPLINGS",
+           "SYNC_BOUNDS", "synchronization_factor"]
 
 #: Method name (see :data:`stableds.ds.learners.METHODS`) of the default position learner.
 DEFAULT_POSITION_LEARNER = "lpvds-pqlf"
+#: ``PoseDS(coupling=...)``: orientation clocked by the position's progress, or independent.
+COUPLINGS = ("time", "none")
+#: (σ_min, σ_max) of the time-scaling coupling (module docstring).
+SYNC_BOUNDS = (0.25, 4.0)
+
+
+def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed: Any, *,
+                           position_tol: float, angle_tol: float,
+                           bounds: tuple[float, float] = SYNC_BOUNDS) -> np.ndarray:
+    """The orientation's clock rate σ of the time-scaling coupling (module docstring).
+
+    Parameters
+    ----------
+    distance, angle : array-like (n,)
+        Position error d (data units) and orientation error θ (rad) to the target.
+    speed, angular_speed : array-like (n,)
+        ‖v‖ of the position part and ‖ω‖ of the uncoupled orientation part at the state.
+    position_tol, angle_tol : float
+        Tolerances the two times to go are counted to.
+    bounds : (float, float)
+        σ_min > 0 and σ_max.
+
+    Returns
+    -------
+    ndarray (n,)
+        σ = clip(T_o / T_p, σ_min, σ_max); σ_max once the position is within tolerance.
+    """
+    lo, hi = bounds
+    d, th = np.asarray(distance, float), np.asarray(angle, float)
+    sp, om = np.asarray(speed, float), np.asarray(angular_speed, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_p = np.where(d > position_tol, d / sp * np.log(d / position_tol), 0.0)
+        t_o = np.where(th > angle_tol, th / om * np.log(th / angle_tol), 0.0)
+        ratio = np.where(t_p > 0, t_o / t_p, np.inf)
+    return np.clip(np.nan_to_num(ratio, nan=1.0, posinf=hi), lo, hi)
 
 
 @dataclass(frozen=True)
@@ -34,11 +103,16 @@ class PoseCertificate:
     ----------
     position : StabilityCertificate
     orientation : StabilityCertificate
-        On the tangent space of the target orientation (see :class:`QuaternionDS`).
+        On the tangent space of the target orientation (see :class:`QuaternionDS`), of the
+        uncoupled orientation part.
+    orientation_scale : float
+        The smallest clock rate σ_min of the coupling (1 without coupling): the coupled
+        orientation part decays at least at ``orientation_scale × orientation.rate``.
     """
 
     position: StabilityCertificate
     orientation: StabilityCertificate
+    orientation_scale: float = 1.0
 
     @property
     def holds(self) -> bool:
@@ -52,8 +126,9 @@ class PoseCertificate:
     @property
     def rate(self) -> float:
         """Guaranteed rate (1/s) of the slower part: both Lyapunov functions decay at least
-        as fast as exp(−rate·t), so position and orientation arrive within the slower bound."""
-        return float(min(self.position.rate, self.orientation.rate))
+        as fast as exp(−rate·t), so position and orientation arrive within the slower bound
+        (the orientation's rate times the coupling's σ_min)."""
+        return float(min(self.position.rate, self.orientation_scale * self.orientation.rate))
 
     @property
     def message(self) -> str:
@@ -64,15 +139,18 @@ class PoseCertificate:
         orient = self.orientation.to_dict()
         orient["region"] = self.orientation.details.get("region", "")
         return {"kind": self.kind, "holds": self.holds, "rate": self.rate,
-                "position": self.position.to_dict(), "orientation": orient}
+                "position": self.position.to_dict(), "orientation": orient,
+                "orientation_scale": self.orientation_scale}
 
 
 class PoseDS(_PoseDataDS):
     """Position and orientation DS run together: ``[v, ω] = f(x, q)`` on SE(3).
 
     The position part ``v = f_p(x)`` and the orientation part ``ω = f_o(q)`` (a
-    :class:`QuaternionDS`) are learned from the same demonstrations and are decoupled, so the
-    pose converges when both certified parts do.
+    :class:`QuaternionDS`) are learned from the same demonstrations; with the default
+    ``coupling="time"`` the orientation runs at the clock rate σ(x, q) of
+    :func:`synchronization_factor`, ω = σ f_o(q), so that both reach their tolerances
+    together; the pose converges when both certified parts do (module docstring).
 
     ``predict(X)`` maps poses ``(n, 7)`` or ``(7,)`` ``(x, y, z, qw, qx, qy, qz)`` to twists
     ``[v, ω]`` (world frame) ``(n, 6)`` or ``(6,)``; a zero quaternion or NaN raises
@@ -88,7 +166,10 @@ class PoseDS(_PoseDataDS):
     position_tol : float, default 1e-3
         Position tolerance (data units, e.g. m) used by :meth:`state_space`.
     angle_tol : float, default 1e-2
-        Orientation tolerance in radians used by :meth:`state_space`.
+        Orientation tolerance in radians used by :meth:`state_space` and the coupling.
+    coupling : {"time", "none"}, default "time"
+        Orientation clocked by the position's progress, or the two parts independent. Model
+        files written before this option load with ``"none"`` (their behaviour).
 
     Attributes
     ----------
@@ -105,17 +186,21 @@ class PoseDS(_PoseDataDS):
     _state = ("pose", 7, "x, y, z, qw, qx, qy, qz")
     _velocity = ("twists", 6)
     _parts = ("position", "orientation")
+    _legacy_params: ClassVar[dict[str, Any]] = {"coupling": "none"}
 
     def __init__(self, *, position_learner: Any = None, orientation_learner: Any = None,
-                 position_tol: float = 1e-3, angle_tol: float = 1e-2) -> None:
+                 position_tol: float = 1e-3, angle_tol: float = 1e-2,
+                 coupling: str = "time") -> None:
         self.position_learner = position_learner
         self.orientation_learner = orientation_learner
         self.position_tol = position_tol
         self.angle_tol = angle_tol
+        self.coupling = coupling
 
     def _check_settings(self) -> None:
         check_positive_float(self.position_tol, "position_tol")
         check_positive_float(self.angle_tol, "angle_tol")
+        check_option(self.coupling, "coupling", COUPLINGS)
 
     def _fit_demos(self, demos: PoseDemonstrations, target: np.ndarray) -> None:
         self._fit_parts(target, demos.position_demos(), (demos,))
@@ -138,6 +223,10 @@ class PoseDS(_PoseDataDS):
         self._fo = self.orientation_._predict
         self._fp_point = point_function(self.position_)
         self._fo_point = self.orientation_._fast.velocity
+        check_option(self.coupling, "coupling", COUPLINGS)
+        self._coupled = self.coupling == "time"
+        self._target_pos = np.asarray(self.attractor_[:3], dtype=float)
+        self._target_quat = np.asarray(self.attractor_[3:], dtype=float)
 
     def to_dict(self) -> dict[str, Any]:
         data = super().to_dict()
@@ -151,16 +240,28 @@ class PoseDS(_PoseDataDS):
         if len(X) == 1:
             out[0, :3] = self._fp_point(X[0, :3])
             out[0, 3:] = self._fo_point(X[0, 3:])
-            return out
-        out[:, :3] = self._fp(X[:, :3])
-        out[:, 3:] = self._fo(X[:, 3:])
+        else:
+            out[:, :3] = self._fp(X[:, :3])
+            out[:, 3:] = self._fo(X[:, 3:])
+        if self._coupled:
+            out[:, 3:] *= self.clock_rate(X, out)[:, None]
         return out
+
+    def clock_rate(self, X: np.ndarray, uncoupled: np.ndarray) -> np.ndarray:
+        """σ (n,) of the coupling at poses ``X`` (n, 7), given the uncoupled twists (n, 6)."""
+        d = np.linalg.norm(X[:, :3] - self._target_pos, axis=1)
+        theta = quat.angle(self._target_quat, X[:, 3:])
+        return synchronization_factor(
+            d, theta, np.linalg.norm(uncoupled[:, :3], axis=1),
+            np.linalg.norm(uncoupled[:, 3:], axis=1), position_tol=self.position_tol,
+            angle_tol=self.angle_tol)
 
     def stability_certificate(self) -> PoseCertificate:
         """Both parts' certificates (``.position``, ``.orientation``, ``.holds``)."""
         check_is_fitted(self, self._state_attributes)
+        scale = SYNC_BOUNDS[0] if self.coupling == "time" else 1.0
         return PoseCertificate(self.position_.stability_certificate(),
-                               self.orientation_.stability_certificate())
+                               self.orientation_.stability_certificate(), scale)
 
     def state_space(self) -> PoseSpace:
         """The space :func:`stableds.rollout.rollout` integrates on (see :class:`PoseSpace`)."""
