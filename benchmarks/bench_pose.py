@@ -9,7 +9,13 @@ Prints
 * a 1 kHz control loop over 10 s (10⁴ steps): ``v = model.predict(x)`` then
   ``x = space.retract(x, v, 1 ms)``, wall time (target: < 10 s, i.e. faster than real time);
 * ``stableds.rollout.rollout`` of the same 10⁴ steps (RK4 and Euler) from one start;
-* convergence of rollouts from the demo starts and from 20 random poses.
+* convergence of rollouts from the demo starts and from 20 random poses;
+* the coupling of position and orientation (issue 17): for ``PoseDS(coupling="time")`` and
+  the same learned parts uncoupled, from every demo start the times at which the position
+  and the orientation reach their tolerances and their gap |T_p − T_o| / max(T_p, T_o), and
+  the orientation accuracy along the path against the demonstrations: angular-velocity RMSE
+  at the demo samples and the orientation (and position) error between reproduction and
+  demonstration at matched times (:func:`stableds.metrics.time_aligned`).
 """
 
 from __future__ import annotations
@@ -24,9 +30,43 @@ import numpy as np
 from stableds.data.pose import make_pose_dataset
 from stableds.ds.lpvds import LPVDS
 from stableds.ds.pose import PoseDS
+from stableds.ds.spaces import PoseSpace
 from stableds.math import quaternion as quat
-from stableds.metrics import pose_time_to_tolerance
+from stableds.metrics import pose_time_to_tolerance, time_aligned
 from stableds.rollout import rollout
+
+
+def coupling_section(model: PoseDS, demos) -> None:
+    data = model.to_dict()
+    data["params"]["coupling"] = "none"
+    variants = {"time": model if model.coupling == "time" else None,
+                "none": PoseDS.from_dict(data)}
+    if variants["time"] is None:
+        data["params"]["coupling"] = "time"
+        variants["time"] = PoseDS.from_dict(data)
+    angular = np.concatenate(demos.angular_velocities)
+    for name, m in variants.items():
+        res = rollout(m, demos.starts, dt=demos.dt, max_steps=20000, tol=m.position_tol)
+        gaps, arrivals = [], []
+        for t, X in zip(res.times, res.positions, strict=True):
+            pos, ang = PoseSpace.errors(X, res.target)
+            tp = t[np.flatnonzero(pos > m.position_tol)[-1] + 1]
+            to = t[np.flatnonzero(ang > m.angle_tol)[-1] + 1]
+            arrivals.append((tp, to))
+            gaps.append(abs(tp - to) / max(tp, to))
+        aligned = time_aligned(res, list(demos.times))
+        ang_err = np.concatenate([quat.angle(a[:, 3:], np.asarray(q)) for a, q in
+                                  zip(aligned, demos.quaternions, strict=True)])
+        pos_err = np.concatenate([np.linalg.norm(a[:, :3] - np.asarray(p), axis=1) for a, p in
+                                  zip(aligned, demos.positions, strict=True)])
+        omega = m.predict(demos.X)[:, 3:]
+        rmse = quat.angular_velocity_rmse(omega, angular)
+        print(f"coupling={name}: rate {m.stability_certificate().rate:.4f} 1/s, arrival "
+              f"(position, orientation) s = {[tuple(np.round(a, 2)) for a in arrivals]}; gap "
+              f"max {max(gaps):.3f}, mean {np.mean(gaps):.3f}; angular-velocity RMSE "
+              f"{rmse:.4f} rad/s; orientation error at matched times mean "
+              f"{np.degrees(ang_err.mean()):.2f} deg, max {np.degrees(ang_err.max()):.2f} deg; "
+              f"position error mean {1000 * pos_err.mean():.1f} mm")
 
 
 def main() -> None:
@@ -92,6 +132,7 @@ def main() -> None:
     angles = np.rad2deg(quat.angle(q0, model.attractor_[3:]))
     print(f"random starts (initial angles {angles.min():.0f}-{angles.max():.0f} deg): "
           f"{int(res.converged.sum())}/{res.n_starts} converged")
+    coupling_section(model, demos)
 
 
 if __name__ == "__main__":

@@ -40,6 +40,7 @@ so the coupled field stays continuous. ``coupling="none"`` keeps the two parts i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -62,6 +63,7 @@ DEFAULT_POSITION_LEARNER = "lpvds-pqlf"
 COUPLINGS = ("time", "none")
 #: (σ_min, σ_max) of the time-scaling coupling (module docstring).
 SYNC_BOUNDS = (0.25, 4.0)
+_TINY = 1e-200
 
 
 def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed: Any, *,
@@ -83,16 +85,17 @@ def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed:
     Returns
     -------
     ndarray (n,)
-        σ = clip(T_o / T_p, σ_min, σ_max); σ_max once the position is within tolerance.
+        σ = clip(T_o / T_p, σ_min, σ_max): σ_max once the position is within tolerance and
+        the orientation is not, σ_min once the orientation is.
     """
     lo, hi = bounds
-    d, th = np.asarray(distance, float), np.asarray(angle, float)
-    sp, om = np.asarray(speed, float), np.asarray(angular_speed, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_p = np.where(d > position_tol, d / sp * np.log(d / position_tol), 0.0)
-        t_o = np.where(th > angle_tol, th / om * np.log(th / angle_tol), 0.0)
-        ratio = np.where(t_p > 0, t_o / t_p, np.inf)
-    return np.clip(np.nan_to_num(ratio, nan=1.0, posinf=hi), lo, hi)
+    distance, angle, speed, angular_speed = (
+        np.asarray(v, dtype=float) for v in (distance, angle, speed, angular_speed))
+    # _TINY keeps the divisions finite where a part is at rest (its time to go is then 0 or
+    # very large); PoseDS._point_clock_rate is the same expression on floats
+    t_p = distance / np.maximum(speed, _TINY) * np.log(np.maximum(distance / position_tol, 1.0))
+    t_o = angle / np.maximum(angular_speed, _TINY) * np.log(np.maximum(angle / angle_tol, 1.0))
+    return np.clip(t_o / np.maximum(t_p, _TINY), lo, hi)
 
 
 @dataclass(frozen=True)
@@ -240,12 +243,29 @@ class PoseDS(_PoseDataDS):
         if len(X) == 1:
             out[0, :3] = self._fp_point(X[0, :3])
             out[0, 3:] = self._fo_point(X[0, 3:])
-        else:
-            out[:, :3] = self._fp(X[:, :3])
-            out[:, 3:] = self._fo(X[:, 3:])
+            if self._coupled:
+                out[0, 3:] *= self._point_clock_rate(X[0], out[0])
+            return out
+        out[:, :3] = self._fp(X[:, :3])
+        out[:, 3:] = self._fo(X[:, 3:])
         if self._coupled:
             out[:, 3:] *= self.clock_rate(X, out)[:, None]
         return out
+
+    def _point_clock_rate(self, x: np.ndarray, v: np.ndarray) -> float:
+        """:meth:`clock_rate` of one pose with float arithmetic (the 1 kHz path)."""
+        dx = x[:3] - self._target_pos
+        q = x[3:] / math.sqrt(x[3:] @ x[3:])
+        t = self._target_quat if q @ self._target_quat >= 0 else -self._target_quat
+        a, b = q - t, q + t
+        theta = 4.0 * math.atan2(math.sqrt(a @ a), math.sqrt(b @ b))
+        # synchronization_factor's expression on floats (the batch path uses the function;
+        # tests hold the two equal)
+        d, ptol, atol = math.sqrt(dx @ dx), self.position_tol, self.angle_tol
+        t_p = d / max(math.sqrt(v[:3] @ v[:3]), _TINY) * math.log(max(d / ptol, 1.0))
+        t_o = theta / max(math.sqrt(v[3:] @ v[3:]), _TINY) * math.log(max(theta / atol, 1.0))
+        lo, hi = SYNC_BOUNDS
+        return min(max(t_o / max(t_p, _TINY), lo), hi)
 
     def clock_rate(self, X: np.ndarray, uncoupled: np.ndarray) -> np.ndarray:
         """σ (n,) of the coupling at poses ``X`` (n, 7), given the uncoupled twists (n, 6)."""
