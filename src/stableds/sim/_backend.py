@@ -35,3 +35,18 @@ def spatialmath() -> ModuleType:
     """The ``spatialmath`` module (spatialmath-python, installed with roboticstoolbox)."""
     return _load("spatialmath", "spatialmath-python")
 
+
+
+MUJOCO_HINT = 'pip install "stableds[mujoco]"'
+
+
+def mujoco() -> ModuleType:
+    """The ``mujoco`` module (DeepMind's MuJoCo bindings, the ``mujoco`` extra)."""
+    if "mujoco" not in _CACHE:
+        try:
+            _CACHE["mujoco"] = importlib.import_module("mujoco")
+        except ImportError as exc:
+            raise ImportError(
+                f"stableds.sim.MuJoCoPandaArm needs the package 'mujoco', which could not be "
+                f"imported ({exc}). Install the mujoco extra: {MUJOCO_HINT}") from None
+    return _CACHE["mujoco"]

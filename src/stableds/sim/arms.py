@@ -432,10 +432,15 @@ def _unit_quaternion(quat: np.ndarray, name: str) -> np.ndarray:
     return quat / norm
 
 
-ARM_NAMES = ("arm3", "panda")
+ARM_NAMES = ("arm3", "panda", "panda-mujoco")
 
 
 def make_arm(name: str, **settings: Any) -> Arm:
-    """Build an arm by name: ``"arm3"`` (:class:`ThesisArm`) or ``"panda"`` (:class:`PandaArm`)."""
+    """Build an arm by name: ``"arm3"`` (:class:`ThesisArm`), ``"panda"`` (:class:`PandaArm`)
+    or ``"panda-mujoco"`` (:class:`~stableds.sim.mujoco_arm.MuJoCoPandaArm`)."""
     check_option(name, "name", ARM_NAMES)
+    if name == "panda-mujoco":
+        from .mujoco_arm import MuJoCoPandaArm
+
+        return MuJoCoPandaArm(**settings)
     return {"arm3": ThesisArm, "panda": PandaArm}[name](**settings)

@@ -263,8 +263,13 @@ class _Plant:
 
     def step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
              cached: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
-        """Advance by dt; ``cached`` is (M, h) at (q, qd) when the plant is the model."""
+        """Advance by dt; ``cached`` is (M, h) at (q, qd) when the plant is the model. An arm
+        with a physics engine (``physics_step``, e.g. MuJoCo) steps itself unless a payload
+        is simulated."""
         dt = self.dt
+        engine = getattr(self.arm, "physics_step", None)
+        if engine is not None and self.payload == 0.0:
+            return engine(q, qd, tau, dt)
         if self.integrator == "semi-implicit":
             qd_new = qd + dt * self._accel(q, qd, tau, cached)
             return q + dt * qd_new, qd_new

@@ -1,0 +1,132 @@
+"""The Panda in the MuJoCo physics engine (the optional ``mujoco`` extra).
+
+:class:`MuJoCoPandaArm` is :class:`~stableds.sim.PandaArm` with MuJoCo doing the physics: the
+package ships ``panda_dh.xml``, an MJCF written from the same kinematic (modified DH) and
+inertial parameters as roboticstoolbox's ``models.DH.Panda`` (tests check forward
+kinematics, Jacobian, mass matrix and gravity torques against roboticstoolbox), plus a table
+top the end effector can touch. Kinematics and dynamics come from MuJoCo (``mj_kinematics``,
+``mj_jacSite``, ``mj_fullM``, ``qfrc_bias``) and the plant is advanced by ``mj_step`` with the
+commanded torques as applied generalized forces, so contacts with the table act on the arm.
+The inverse kinematics of start and target poses is :class:`PandaArm`'s (the models agree),
+so roboticstoolbox is needed as well. ``mujoco`` is imported on first use.
+
+MuJoCo: Todorov, Erez & Tassa, "MuJoCo: A physics engine for model-based control", IROS 2012.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from . import _backend
+from .arms import PandaArm
+
+__all__ = ["MuJoCoPandaArm", "MJCF_FILE"]
+
+#: The MJCF shipped with the package (in ``stableds/sim``).
+MJCF_FILE = "panda_dh.xml"
+
+
+class MuJoCoPandaArm(PandaArm):
+    """Franka Panda simulated by MuJoCo, from the DH Panda's parameters (module docstring).
+
+    Parameters
+    ----------
+    posture : array-like (7,), optional
+        Null-space posture and IK seed; default the ready pose ``qr``.
+    table : bool, default True
+        Keep the table top (0.8 m × 1.2 m, top at z = 0, centred 0.5 m in front of the base);
+        ``False`` removes its collisions.
+
+    Notes
+    -----
+    An unmodelled ``payload`` of :func:`~stableds.sim.simulate_arm` is simulated with the
+    DH model's dynamics (no contacts then): MuJoCo's body inertias cannot take the point mass
+    without re-diagonalizing them.
+    """
+
+    name = "panda-mujoco"
+
+    def __init__(self, *, posture: Any = None, table: bool = True) -> None:
+        super().__init__(posture=posture)
+        self.table = bool(table)
+        self._mj: tuple[Any, Any, int] | None = None
+
+    def __repr__(self) -> str:
+        return f"MuJoCoPandaArm(posture={self._posture!r}, table={self.table!r})"
+
+    def mujoco_model(self) -> tuple[Any, Any, int]:
+        """(MjModel, MjData, tool site id), loaded once from the shipped MJCF.
+
+        Raises
+        ------
+        ImportError
+            mujoco is not installed (``pip install "stableds[mujoco]"``).
+        """
+        if self._mj is None:
+            mj = _backend.mujoco()
+            xml = resources.files("stableds.sim").joinpath(MJCF_FILE).read_text()
+            model = mj.MjModel.from_xml_string(xml)
+            if not self.table:
+                table = mj.mj_name2id(model, mj.mjtObj.mjOBJ_GEOM, "table")
+                model.geom_conaffinity[table] = 0
+            site = mj.mj_name2id(model, mj.mjtObj.mjOBJ_SITE, "tool")
+            self._mj = (model, mj.MjData(model), site)
+        return self._mj
+
+    @property
+    def n_joints(self) -> int:
+        return 7
+
+    def _kinematics(self, q: np.ndarray) -> tuple[Any, Any, Any, int]:
+        mj = _backend.mujoco()
+        model, data, site = self.mujoco_model()
+        data.qpos[:] = q
+        mj.mj_kinematics(model, data)
+        return mj, model, data, site
+
+    def transform(self, q: np.ndarray) -> np.ndarray:
+        _, _, data, site = self._kinematics(np.asarray(q, dtype=float))
+        T = np.eye(4)
+        T[:3, :3] = data.site_xmat[site].reshape(3, 3)
+        T[:3, 3] = data.site_xpos[site]
+        return T
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        mj, model, data, site = self._kinematics(np.asarray(q, dtype=float))
+        mj.mj_comPos(model, data)
+        J = np.zeros((6, 7))
+        mj.mj_jacSite(model, data, J[:3], J[3:], site)
+        return J
+
+    def dynamics(self, q: np.ndarray, qd: np.ndarray, *, payload: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        if payload:
+            return super().dynamics(q, qd, payload=payload)
+        mj = _backend.mujoco()
+        model, data, _ = self.mujoco_model()
+        data.qpos[:] = q
+        data.qvel[:] = qd
+        mj.mj_forward(model, data)
+        M = np.zeros((7, 7))
+        mj.mj_fullM(model, data, M)
+        return M, data.qfrc_bias.copy()
+
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        return self.dynamics(np.asarray(q, dtype=float), np.zeros(7))[1]
+
+    def physics_step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """One ``mj_step`` of length ``dt`` from (q, q̇) under the joint torques ``tau``
+        (contacts with the table included); returns the new (q, q̇)."""
+        mj = _backend.mujoco()
+        model, data, _ = self.mujoco_model()
+        model.opt.timestep = dt
+        data.qpos[:] = q
+        data.qvel[:] = qd
+        data.qfrc_applied[:] = tau
+        mj.mj_step(model, data)
+        data.qfrc_applied[:] = 0.0
+        return data.qpos.copy(), data.qvel.copy()

@@ -1,0 +1,83 @@
+"""The MuJoCo Panda (issue 17 item 3): the shipped MJCF agrees with roboticstoolbox's DH
+Panda, the table stops the arm, and the pose DS drives it in the measured loop."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from stableds.rollout import Hold, RolloutStatus, Wrench
+from stableds.sim import PandaArm, make_arm, simulate_arm
+
+pytest.importorskip("roboticstoolbox",
+                    reason='needs the robot extra: pip install "stableds[robot]"')
+pytest.importorskip("mujoco", reason='needs the mujoco extra: pip install "stableds[mujoco]"')
+
+from stableds.sim.mujoco_arm import MuJoCoPandaArm  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def arms():
+    return MuJoCoPandaArm(), PandaArm()
+
+
+def test_mjcf_agrees_with_the_dh_panda(arms):
+    mj, dh = arms
+    robot = dh.robot()
+    rng = np.random.default_rng(2)
+    for _ in range(6):
+        q = dh.posture + rng.normal(0.0, 0.6, 7)
+        qd = rng.normal(0.0, 0.8, 7)
+        np.testing.assert_allclose(mj.transform(q), robot.fkine(q).A, atol=1e-9)
+        np.testing.assert_allclose(mj.jacobian(q), robot.jacob0(q), atol=1e-9)
+        M, h = mj.dynamics(q, qd)
+        np.testing.assert_allclose(M, robot.inertia(q), atol=1e-10)
+        np.testing.assert_allclose(h, robot.coriolis(q, qd) @ qd + robot.gravload(q), atol=1e-9)
+        np.testing.assert_allclose(mj.gravity_torque(q), robot.gravload(q), atol=1e-10)
+    assert isinstance(make_arm("panda-mujoco"), MuJoCoPandaArm)
+
+
+class _Goal:
+    """v = −2(x − x*): straight to a position target."""
+
+    def __init__(self, target):
+        self.attractor_ = np.asarray(target, dtype=float)
+
+    def predict(self, x):
+        return -2.0 * (x - self.attractor_)
+
+
+def test_the_table_stops_the_end_effector():
+    above = np.array([0.5, 0.0, 0.12])
+    below = _Goal([0.5, 0.0, -0.08])  # under the table top (z = 0)
+    runs = {table: simulate_arm(below, MuJoCoPandaArm(table=table), above, dt=2e-3, t_max=2.0)
+            for table in (True, False)}
+    on, off = runs[True], runs[False]
+    assert on.status is RolloutStatus.MAX_STEPS
+    assert on.ee_measured[:, 2].min() > 0.015  # the 2 cm hand rests on the table
+    assert off.converged and off.ee_measured[-1, 2] < -0.07  # without it the target is met
+
+
+def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold():
+    from stableds.data.pose import make_pose_dataset
+    from stableds.ds.lpvds import LPVDS
+    from stableds.ds.pose import PoseDS
+    demos = make_pose_dataset(n_demos=4, n_samples=60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
+                       orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(demos)
+    start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
+    arm = MuJoCoPandaArm()
+    run = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, tol=1e-3,
+                       angle_tol=0.01, perturbations=[Wrench(1.0, 0.2, [0.0, 30.0, 0.0]),
+                                                      Hold(2.0, 0.5)])
+    assert run.converged and run.settings["reference"] == "measured"
+    assert run.final_distance < 1e-3 and run.orientation_error[-1] < 0.01
+    # on hold the desired end-effector twist is zero (only the null-space posture term moves)
+    for k in np.flatnonzero((run.times > 2.0) & (run.times < 2.5))[::25]:
+        twist = arm.jacobian(run.q_desired[k]) @ run.qd_desired[k]
+        assert np.abs(twist).max() < 1e-9
+    assert np.abs(run.qd_desired[(run.times > 2.0) & (run.times < 2.5)]).max() > 0
