@@ -11,7 +11,11 @@ perturbation kind of ``--perturb`` (push, force, hold, target, wrench), in the m
 perturbation (distance to the target over time, both loops) in benchmarks/sim/; then the
 1 kg unmodelled payload with and without the disturbance observer (final distance at rest).
 
-Run: python benchmarks/bench_sim.py [--repeats N] [--section timing|perturb|all]
+``--section mujoco``: 10 s at 1 kHz of the pose DS on the MuJoCo Panda (MuJoCoPandaArm, plant
+stepped by mj_step, target <= 10 s wall) and on the DH Panda back to back, with a 30 N push
+and a 0.5 s hold, stop tolerance off.
+
+Run: python benchmarks/bench_sim.py [--repeats N] [--section timing|perturb|mujoco|all]
 """
 
 from __future__ import annotations
@@ -112,12 +116,35 @@ def perturbations_section() -> None:
               f"{np.degrees(run.orientation_error[-1]):.4f} deg after 10 s")
 
 
+def mujoco_section(repeats: int) -> None:
+    from stableds.sim.mujoco_arm import MuJoCoPandaArm
+
+    pose_demos = make_pose_dataset(n_demos=4, n_samples=60)
+    model7 = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
+                    orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(pose_demos)
+    start7 = np.concatenate([pose_demos.positions[0][0], pose_demos.quaternions[0][0]])
+    perts = [Wrench(start=1.0, duration=0.2, force=[0.0, 30.0, 0.0]), Hold(2.0, 0.5)]
+    for label, arm in (("MuJoCo Panda (mj_step), pose DS, push + hold", MuJoCoPandaArm()),
+                       ("DH Panda (rtb), pose DS, push + hold", PandaArm())):
+        arm.inverse_kinematics(start7)
+        walls, cpus, run = _time(lambda arm=arm: simulate_arm(
+            model7, arm, start7, dt=DT, t_max=T_SIM, tol=NEVER, perturbations=perts), repeats)
+        _report(label, walls, cpus, run, 10.0)
+        print(f"    final distance {1000 * run.final_distance:.3f} mm, orientation "
+              f"{np.degrees(run.orientation_error[-1]):.4f} deg")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--section", choices=["timing", "perturb", "all"], default="all")
+    parser.add_argument("--section", choices=["timing", "perturb", "mujoco", "all"],
+                        default="all")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
+    if args.section in ("mujoco", "all"):
+        mujoco_section(args.repeats)
+    if args.section == "mujoco":
+        return
     if args.section in ("perturb", "all"):
         perturbations_section()
     if args.section == "perturb":

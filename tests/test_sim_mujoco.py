@@ -81,3 +81,26 @@ def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold():
         twist = arm.jacobian(run.q_desired[k]) @ run.qd_desired[k]
         assert np.abs(twist).max() < 1e-9
     assert np.abs(run.qd_desired[(run.times > 2.0) & (run.times < 2.5)]).max() > 0
+
+
+def test_cli_drives_the_mujoco_panda(tmp_path, capsys):
+    from stableds.app.cli import main
+    from stableds.data.pose import make_pose_dataset
+    from stableds.ds.lpvds import LPVDS
+    from stableds.ds.pose import PoseDS
+    from stableds.io import save
+    demos = make_pose_dataset(n_demos=3, n_samples=40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
+                       orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(demos)
+    path = tmp_path / "pose.json"
+    save(model, path)
+    start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
+    out = tmp_path / "mj"
+    assert main(["simulate", str(path), "--robot", "panda-mujoco", "--start",
+                 ",".join(repr(float(v)) for v in start), "--dt", "0.002", "--max-steps", "250",
+                 "--perturb", "wrench@0.1+0.1:0,20,0", "-o", str(out)]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert line.startswith("run 1: max_steps after 0.500 s") and "peak jerk" in line
+    assert (out / "runs.csv").exists() and (out / "orientation_error.png").exists()

@@ -544,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perturb", action="append", default=[], metavar="SPEC",
                    help="a perturbation, see below (repeatable)")
     p.add_argument("--figure", default=None, help="also write a figure of the rollout")
-    p.add_argument("--robot", default=None, choices=["arm3", "panda"],
+    p.add_argument("--robot", default=None, choices=["arm3", "panda", "panda-mujoco"],
                    help="drive a simulated arm instead of a point (needs stableds[robot])")
     p.add_argument("--push-force", default=None, metavar="FX,FY,FZ",
                    help="deprecated: use --perturb wrench@T+D:FX,FY,FZ")

@@ -13,7 +13,8 @@ Arms, models and starts
     The thesis' 3-joint arm (:class:`~stableds.sim.ThesisArm`). The model is a 3-D position
     DS in the thesis' units (centimetres, shoulder at the origin, e.g. a model fitted on
     ``builtin:thesis3d``); starts are ``X,Y,Z`` in the same units.
-``--robot panda``
+``--robot panda`` (``--robot panda-mujoco``: the same arm in the MuJoCo physics engine, with a
+table, the ``mujoco`` extra)
     The 7-joint Franka Panda (:class:`~stableds.sim.PandaArm`), metres. The model is a pose DS
     (:class:`~stableds.PoseDS`, 7-D state, e.g. fitted on ``builtin:pose6d``) or a 3-D
     position DS in metres. Starts of a pose DS are ``x,y,z,qw,qx,qy,qz`` (a quaternion within
@@ -164,8 +165,8 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
     TypeError
         An object that is not a perturbation.
     RobotExtraMissing
-        roboticstoolbox-python is missing (``pip install "stableds[robot]"``); an
-        ImportError.
+        roboticstoolbox-python is missing (``pip install "stableds[robot]"``), or mujoco for
+        ``panda-mujoco`` (``pip install "stableds[mujoco]"``); an ImportError.
     """
     force = bool(overwrite)
     from ..io import check_output_folder
@@ -173,6 +174,8 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
     folder = check_output_folder(out, force)
     try:
         _backend.rtb()
+        if robot == "panda-mujoco":
+            _backend.mujoco()
     except ImportError as exc:
         raise RobotExtraMissing(str(exc)) from None
     job = prepare_robot_job(model, starts, robot=robot, dt=dt, max_steps=max_steps,
@@ -206,7 +209,7 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     ----------
     model : fitted DS
     starts : array-like (k, 3) or (k, 7)
-    robot : {"arm3", "panda"}
+    robot : {"arm3", "panda", "panda-mujoco"}
     dt : float, optional
         Control period; default :data:`ROBOT_DT` (1 kHz).
     max_steps : int
@@ -258,9 +261,9 @@ def _model_target(model: Any, arm: Arm) -> np.ndarray:
             f"--robot arm3 drives a 3-D position DS (thesis units, cm); MODEL "
             f"({type(model).__name__}) is {d}-D. Fit a model on 3-D data such as "
             f"builtin:thesis3d.{hint}")
-    if arm.name == "panda" and d not in (3, 7):
+    if arm.supports_orientation and d not in (3, 7):
         raise DataError(
-            f"--robot panda drives a pose DS (7-D: x, y, z, qw, qx, qy, qz, e.g. fitted on "
+            f"--robot {arm.name} drives a pose DS (7-D: x, y, z, qw, qx, qy, qz, e.g. fitted on "
             f"builtin:pose6d) or a 3-D position DS in metres; MODEL ({type(model).__name__}) "
             f"is {d}-D.")
     return target
