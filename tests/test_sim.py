@@ -466,10 +466,11 @@ def test_panda_position_only_ds(panda):
 
 # -- packaging -------------------------------------------------------------------------------
 def test_import_does_not_load_roboticstoolbox():
-    code = "import sys, stableds.sim; print('roboticstoolbox' in sys.modules)"
+    code = ("import sys, stableds.sim; "
+            "print('roboticstoolbox' in sys.modules, 'mujoco' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False False"
 
 
 def test_missing_extra_gives_install_hint(monkeypatch):

@@ -69,7 +69,8 @@ from .._validation import as_float_array, check_positive_int
 from ..exceptions import DataError, StableDSError
 from ..rollout import Force, Hold, MovingTarget, Push, Wrench
 from ..sim import _backend
-from ..sim.arms import Arm, make_arm
+from ..sim.arms import Arm
+from ..sim.mujoco_arm import make_arm
 from ..sim.simulate import ArmRun, check_arm_perturbations, simulate_arm
 
 __all__ = ["run_robot_cli", "RobotExtraMissing", "RobotJob", "prepare_robot_job",

@@ -14,7 +14,7 @@ The thesis: MSc thesis "Robust Guidance of Robotic Manipulators based on Stable-
 Dynamical Systems", Politecnico di Milano.
 """
 
-from .arms import ARM_NAMES, Arm, PandaArm, ThesisArm, make_arm, thesis_arm_ik
+from .arms import Arm, PandaArm, ThesisArm, thesis_arm_ik
 from .controller import (
     Gains,
     computed_torque,
@@ -23,6 +23,7 @@ from .controller import (
     nullspace_projector,
     observe_disturbance,
 )
+from .mujoco_arm import ARM_NAMES, MuJoCoPandaArm, make_arm
 from .simulate import (
     ArmRun,
     JointTrackingRun,
@@ -33,7 +34,7 @@ from .simulate import (
 )
 
 __all__ = [
-    "ARM_NAMES", "Arm", "ThesisArm", "PandaArm", "make_arm", "thesis_arm_ik",
+    "ARM_NAMES", "Arm", "ThesisArm", "PandaArm", "MuJoCoPandaArm", "make_arm", "thesis_arm_ik",
     "Gains", "computed_torque", "damped_pseudoinverse", "desired_joint_velocity",
     "nullspace_projector", "observe_disturbance",
     "ArmRun", "JointTrackingRun", "check_arm_perturbations", "simulate_arm",

@@ -25,8 +25,7 @@ from ..exceptions import DataError
 from ..math import quaternion
 from . import _backend
 
-__all__ = ["Arm", "ThesisArm", "PandaArm", "make_arm", "ARM_NAMES", "thesis_arm_ik",
-           "thesis_arm_reach"]
+__all__ = ["Arm", "ThesisArm", "PandaArm", "thesis_arm_ik", "thesis_arm_reach"]
 
 #: Table 2 of the thesis (modified/Craig DH: α_{i−1}, a_{i−1}, d_i), lengths in workspace units.
 THESIS_DH: tuple[tuple[float, float, float], ...] = (
@@ -430,17 +429,3 @@ def _unit_quaternion(quat: np.ndarray, name: str) -> np.ndarray:
             f"{name}'s quaternion (qw, qx, qy, qz) must have unit norm; got norm {norm:.6g}. "
             "Normalize it.")
     return quat / norm
-
-
-ARM_NAMES = ("arm3", "panda", "panda-mujoco")
-
-
-def make_arm(name: str, **settings: Any) -> Arm:
-    """Build an arm by name: ``"arm3"`` (:class:`ThesisArm`), ``"panda"`` (:class:`PandaArm`)
-    or ``"panda-mujoco"`` (:class:`~stableds.sim.mujoco_arm.MuJoCoPandaArm`)."""
-    check_option(name, "name", ARM_NAMES)
-    if name == "panda-mujoco":
-        from .mujoco_arm import MuJoCoPandaArm
-
-        return MuJoCoPandaArm(**settings)
-    return {"arm3": ThesisArm, "panda": PandaArm}[name](**settings)

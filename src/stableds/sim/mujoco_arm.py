@@ -20,10 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import check_option
 from . import _backend
-from .arms import PandaArm
+from .arms import PandaArm, ThesisArm
 
-__all__ = ["MuJoCoPandaArm", "MJCF_FILE"]
+__all__ = ["MuJoCoPandaArm", "MJCF_FILE", "ARM_NAMES", "make_arm"]
 
 #: The MJCF shipped with the package (in ``stableds/sim``).
 MJCF_FILE = "panda_dh.xml"
@@ -130,3 +131,20 @@ class MuJoCoPandaArm(PandaArm):
         mj.mj_step(model, data)
         data.qfrc_applied[:] = 0.0
         return data.qpos.copy(), data.qvel.copy()
+
+
+ARM_NAMES = ("arm3", "panda", "panda-mujoco")
+
+
+def make_arm(name: str, **settings: Any) -> PandaArm | ThesisArm:
+    """Build an arm by name: ``"arm3"`` (:class:`~stableds.sim.ThesisArm`), ``"panda"``
+    (:class:`~stableds.sim.PandaArm`) or ``"panda-mujoco"`` (:class:`MuJoCoPandaArm`).
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    """
+    check_option(name, "name", ARM_NAMES)
+    return {"arm3": ThesisArm, "panda": PandaArm, "panda-mujoco": MuJoCoPandaArm}[name](
+        **settings)
