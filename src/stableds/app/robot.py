@@ -13,7 +13,8 @@ Arms, models and starts
     The thesis' 3-joint arm (:class:`~stableds.sim.ThesisArm`). The model is a 3-D position
     DS in the thesis' units (centimetres, shoulder at the origin, e.g. a model fitted on
     ``builtin:thesis3d``); starts are ``X,Y,Z`` in the same units.
-``--robot panda``
+``--robot panda`` (``--robot panda-mujoco``: the same arm in the MuJoCo physics engine, with a
+table, the ``mujoco`` extra)
     The 7-joint Franka Panda (:class:`~stableds.sim.PandaArm`), metres. The model is a pose DS
     (:class:`~stableds.PoseDS`, 7-D state, e.g. fitted on ``builtin:pose6d``) or a 3-D
     position DS in metres. Starts of a pose DS are ``x,y,z,qw,qx,qy,qz`` (a quaternion within
@@ -28,10 +29,18 @@ Settings taken from the command line
 * ``--max-steps``: the time limit is ``max_steps × dt``.
 * ``--integrator``: ``euler`` (semi-implicit Euler, the default for arms) or ``rk4``;
   ``adaptive`` is refused.
-* ``--perturb wrench@T+D:FX,FY,FZ[,MX,MY,MZ]`` (N, N·m; the moment only for pose runs): an
-  external push on the end effector from T for D seconds (:class:`~stableds.rollout.Wrench`);
-  ``force@T+D:vx,vy,vz`` adds a desired velocity, ``hold@T+D`` stops the desired motion.
-  ``--push-force F --push-at T+D`` is a deprecated spelling of ``--perturb wrench@T+D:F``.
+* ``--reference measured|desired``: the DS reads the **measured** end effector at every step
+  (the default: the outer loop of the thesis' Figure 2, which re-plans after a disturbance)
+  or runs on its own integrated desired state (the arm is pulled back to the planned path).
+* ``--perturb``: the point rollouts' perturbations with the same syntax and meaning, acting
+  on the end effector (:func:`~stableds.sim.simulate_arm`): ``push@T:dx,dy,dz`` (a jump;
+  ``dx,dy,dz,rx,ry,rz`` with a rotation vector for a pose DS), ``force@T+D:vx,vy,vz`` (an
+  extra desired velocity), ``hold@T+D`` (the desired motion stops), ``target@T+D:dx,dy,dz``
+  (the target moves); and for arms only ``wrench@T+D:FX,FY,FZ[,MX,MY,MZ]`` (N, N·m; the
+  moment only for pose runs), an external push on the end effector from T for D seconds
+  (:class:`~stableds.rollout.Wrench`). ``--push-force F --push-at T+D`` is a deprecated
+  spelling of ``--perturb wrench@T+D:F``. The run statuses are the rollouts' values
+  (``converged``, ``max_steps``, ``diverged``).
 * ``--joint-limits enforce|ignore``: hold the desired motion inside the joint limits (the
   default; the other joints take over the task) or only report them.
 * ``--force``: write into an existing, non-empty folder (its files are overwritten).
@@ -58,9 +67,10 @@ import numpy as np
 
 from .._validation import as_float_array, check_positive_int
 from ..exceptions import DataError, StableDSError
-from ..rollout import Force, Wrench
+from ..rollout import Force, Hold, MovingTarget, Push, Wrench
 from ..sim import _backend
-from ..sim.arms import Arm, make_arm
+from ..sim.arms import Arm
+from ..sim.mujoco_arm import make_arm
 from ..sim.simulate import ArmRun, check_arm_perturbations, simulate_arm
 
 __all__ = ["run_robot_cli", "RobotExtraMissing", "RobotJob", "prepare_robot_job",
@@ -118,6 +128,7 @@ class RobotJob:
 def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm3",
                   dt: float | None = None, max_steps: int = 20000,
                   integrator: str | None = None, joint_limits: str = "enforce",
+                  reference: str = "measured",
                   perturbations: Sequence[Any] = (), overwrite: bool = False,
                   progress: Callable[[str], None], report: Callable[[str], None]
                   ) -> tuple[Path, ...]:
@@ -131,7 +142,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
         One row per ``--start``.
     out : path
         Output folder (created if missing).
-    robot, dt, max_steps, integrator, joint_limits, perturbations
+    robot, dt, max_steps, integrator, joint_limits, reference, perturbations
         See :func:`prepare_robot_job`.
     overwrite : bool
         Write into a non-empty folder (``--force``), overwriting its files.
@@ -153,10 +164,10 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
     ValueError
         Bad options (integrator, time step).
     TypeError
-        A perturbation the arm cannot apply (Push, MovingTarget).
+        An object that is not a perturbation.
     RobotExtraMissing
-        roboticstoolbox-python is missing (``pip install "stableds[robot]"``); an
-        ImportError.
+        roboticstoolbox-python is missing (``pip install "stableds[robot]"``), or mujoco for
+        ``panda-mujoco`` (``pip install "stableds[mujoco]"``); an ImportError.
     """
     force = bool(overwrite)
     from ..io import check_output_folder
@@ -164,11 +175,13 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
     folder = check_output_folder(out, force)
     try:
         _backend.rtb()
+        if robot == "panda-mujoco":
+            _backend.mujoco()
     except ImportError as exc:
         raise RobotExtraMissing(str(exc)) from None
     job = prepare_robot_job(model, starts, robot=robot, dt=dt, max_steps=max_steps,
                             integrator=integrator, joint_limits=joint_limits,
-                            perturbations=perturbations)
+                            reference=reference, perturbations=perturbations)
     runs = []
     for i, (start, note) in enumerate(zip(job.starts, job.start_notes, strict=True)):
         progress(f"{job.arm.name}: run {i + 1}/{len(job.starts)} from "
@@ -186,6 +199,7 @@ def run_robot_cli(model: Any, starts: Any, out: str | Path, *, robot: str = "arm
 def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
                       dt: float | None = None, max_steps: int = 20000,
                       integrator: str | None = None, joint_limits: str = "enforce",
+                      reference: str = "measured",
                       perturbations: Sequence[Any] = ()) -> RobotJob:
     """Check the model, the starts and the options against the arm before anything runs.
 
@@ -196,7 +210,7 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     ----------
     model : fitted DS
     starts : array-like (k, 3) or (k, 7)
-    robot : {"arm3", "panda"}
+    robot : {"arm3", "panda", "panda-mujoco"}
     dt : float, optional
         Control period; default :data:`ROBOT_DT` (1 kHz).
     max_steps : int
@@ -204,7 +218,10 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     integrator : {"euler", "rk4"}, optional
         Plant integrator (default semi-implicit Euler).
     joint_limits : {"enforce", "ignore"}
-    perturbations : sequence of Wrench, Force, Hold
+    reference : {"measured", "desired"}
+        Where the DS reads the end effector (``--reference``): the measured state (the
+        thesis' Figure 2 loop, default) or its own integrated desired state.
+    perturbations : sequence of Push, Force, Hold, MovingTarget, Wrench
 
     Raises
     ------
@@ -223,9 +240,12 @@ def prepare_robot_job(model: Any, starts: Any, *, robot: str = "arm3",
     dt = _time_step(dt)
     max_steps = check_positive_int(max_steps, "--max-steps")
     n_task = 6 if target.shape[0] == 7 else 3
+    if reference not in ("measured", "desired"):
+        raise ValueError(f"--reference must be measured or desired; got {reference!r}.")
     settings = {"dt": dt, "t_max": max_steps * dt, "integrator": _integrator(integrator),
-                "joint_limits": joint_limits,
-                "perturbations": check_arm_perturbations(perturbations, n_task=n_task)}
+                "joint_limits": joint_limits, "reference": reference,
+                "perturbations": check_arm_perturbations(perturbations, n_task=n_task, arm=arm,
+                                                         target=target)}
     return RobotJob(arm=arm, starts=np.array(completed), start_notes=tuple(notes),
                     settings=settings, unit=_UNIT_NAMES.get(arm.length_unit, "units"))
 
@@ -242,9 +262,9 @@ def _model_target(model: Any, arm: Arm) -> np.ndarray:
             f"--robot arm3 drives a 3-D position DS (thesis units, cm); MODEL "
             f"({type(model).__name__}) is {d}-D. Fit a model on 3-D data such as "
             f"builtin:thesis3d.{hint}")
-    if arm.name == "panda" and d not in (3, 7):
+    if arm.supports_orientation and d not in (3, 7):
         raise DataError(
-            f"--robot panda drives a pose DS (7-D: x, y, z, qw, qx, qy, qz, e.g. fitted on "
+            f"--robot {arm.name} drives a pose DS (7-D: x, y, z, qw, qx, qy, qz, e.g. fitted on "
             f"builtin:pose6d) or a 3-D position DS in metres; MODEL ({type(model).__name__}) "
             f"is {d}-D.")
     return target
@@ -320,29 +340,43 @@ def _integrator(name: str | None) -> str:
 
 # -- results -------------------------------------------------------------------------------------
 def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
-    """One line on a run: status, duration, final distance (and orientation error, push)."""
+    """One line on a run: status, duration, final distance (and orientation error), the peak
+    jerk of the end effector and the perturbations."""
     u = f" {unit}" if unit else ""
     parts = [f"run {index + 1}: {run.status.value} after {run.duration:.3f} s, final distance "
              f"{run.final_distance:.4g}{u} (tol {run.tol:g}{u})"]
     if run.orientation_error is not None:
         parts.append(f"orientation error {run.orientation_error[-1]:.4g} rad "
                      f"(tol {run.angle_tol:g})")
+    parts.append(f"peak jerk {run.peak_jerk:.4g} m/s^3")
     for p in run.perturbations:
-        applied = run.duration > p.start
-        if isinstance(p, Wrench):
-            what = f"push {_fmt(p.force)}"
-        elif isinstance(p, Force):
-            what = f"extra velocity {_fmt(p.velocity)}"
-        else:
-            what = "hold"
-        parts.append(f"{what} from {p.start:g} s for {p.duration:g} s"
-                     + ("" if applied else " not applied (the run ended before it)"))
+        parts.append(_describe(p, run.duration))
     violation = run.max_limit_violation
     if violation > 1e-9:
         how = "tracking overshoot" if run.settings.get("joint_limits") == "enforce" \
             else "not enforced"
         parts.append(f"joint limits exceeded by up to {violation:.3f} rad ({how})")
     return "; ".join(parts)
+
+
+def _describe(p: Any, duration: float) -> str:
+    """How ``run_summary`` names a perturbation, in the --perturb vocabulary."""
+    if isinstance(p, Push):
+        text, start = f"push {_fmt(p.offset)} at {p.time:g} s", p.time
+    else:
+        window = f"from {p.start:g} s for {p.duration:g} s"
+        if isinstance(p, Wrench):
+            text = f"wrench {_fmt(p.force)} {window}"
+        elif isinstance(p, Force):
+            text = f"force (extra velocity) {_fmt(p.velocity)} {window}"
+        elif isinstance(p, MovingTarget):
+            text = f"target moved by {_fmt(p.offset)} {window}"
+        elif isinstance(p, Hold):
+            text = f"hold {window}"
+        else:  # pragma: no cover - check_arm_perturbations refuses other objects
+            text = type(p).__name__
+        start = p.start
+    return text + ("" if duration >= start else " not applied (the run ended before it)")
 
 
 def arm_runs_csv(runs: Sequence[ArmRun]) -> str:
