@@ -646,7 +646,7 @@ def test_lpvds_yaml_imports_are_validated_like_model_files(tmp_path):
     assert load_lpvds_yaml(path).n_components_ == doc["K"]
     M = doc["M"]
     cases = [("Sigma", 1, 5.0, "'covariances_' must hold symmetric matrices"),
-             ("Priors", 0, -0.5, "'weights_' must be K ≥ 1 non-negative weights")]
+             ("Priors", 0, -0.5, "Priors must be non-negative with a positive sum")]
     for key, index, value, message in cases:
         bad = copy.deepcopy(doc)
         bad[key][index] = value + (bad[key][index] if key == "Sigma" else 0.0)
