@@ -27,12 +27,20 @@ __all__ = [
     "smooth",
     "trim_to_attractor",
     "subsample",
+    "limit_samples",
+    "thinned_indices",
+    "SampleLimit",
+    "MAX_FIT_SAMPLES",
     "shift_to_attractor",
     "train_test_split",
 ]
 
 MIN_SAMPLES = 3
 VELOCITY_METHODS = ("forward", "central")
+#: Default ``max_samples`` of every learner's ``fit``: demonstrations with more samples in all
+#: are thinned to this many by :func:`limit_samples` before learning. About 3x the LASA shapes'
+#: 7 000 samples (thesis3d: 3 282), so the datasets of the published benchmarks are never thinned.
+MAX_FIT_SAMPLES = 20_000
 
 
 def _freeze(arr: np.ndarray) -> np.ndarray:
@@ -389,6 +397,135 @@ def subsample(demos: Demonstrations, step: int = 2) -> Demonstrations:
         attractor=demos.attractor,
         name=demos.name,
     )
+
+
+@dataclass(frozen=True)
+class SampleLimit:
+    """What :func:`limit_samples` did: ``n_given`` samples in, ``n_used`` kept.
+
+    Attributes
+    ----------
+    n_given : int
+    n_used : int
+    max_samples : int or None
+        The cap applied (None: no cap).
+    """
+
+    n_given: int
+    n_used: int
+    max_samples: int | None
+
+    @property
+    def applied(self) -> bool:
+        """Whether samples were dropped."""
+        return self.n_used < self.n_given
+
+    @property
+    def message(self) -> str:
+        """One line for the user, e.g. ``subsampled 1,000,000 -> 20,000 samples (...)``."""
+        if not self.applied:
+            cap = "no cap" if self.max_samples is None else f"max_samples={self.max_samples:,}"
+            return f"all {self.n_given:,} samples used ({cap})"
+        return (f"subsampled {self.n_given:,} -> {self.n_used:,} samples (rule: the same share "
+                f"of every demo, evenly spaced in time, first and last samples kept; "
+                f"max_samples={self.max_samples:,})")
+
+
+def thinned_indices(lengths: Sequence[int], max_samples: int | None = MAX_FIT_SAMPLES
+                    ) -> list[np.ndarray]:
+    """The samples :func:`limit_samples` keeps in demonstrations of the given lengths.
+
+    The rule: when the lengths add up to more than ``max_samples`` = C, demonstration m of
+    T_m samples (N in all) keeps k_m = max(3, ⌊T_m·C/N⌋) samples at the rounded positions of
+    ``linspace(0, T_m − 1, k_m)``: evenly spaced in time (for a uniform sampling rate), the
+    first and last sample kept, the same share of every demonstration (so the demos keep their
+    relative weight in the fit's sample means), Σ k_m ≤ C. Deterministic; at most C samples.
+
+    Parameters
+    ----------
+    lengths : sequence of int
+        T_m ≥ 1 per demonstration (stacked arrays: one entry).
+    max_samples : int or None, default ``MAX_FIT_SAMPLES``
+        C; None keeps every sample.
+
+    Returns
+    -------
+    list of ndarray of int
+        Increasing indices per demonstration (all of them when nothing is dropped).
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``max_samples`` is not an integer ≥ 1.
+    DataError
+        ``max_samples`` below 3 per demonstration.
+    """
+    sizes = np.asarray([int(n) for n in lengths], dtype=np.int64)
+    total = int(sizes.sum())
+    if max_samples is None or total <= check_positive_int(max_samples, "max_samples"):
+        return [np.arange(n) for n in sizes]
+    cap = int(max_samples)
+    floor = np.minimum(sizes, MIN_SAMPLES)
+    if cap < int(floor.sum()):
+        raise DataError(
+            f"max_samples={cap} leaves fewer than {MIN_SAMPLES} samples for some of the "
+            f"{len(sizes)} demonstrations; pass at least {int(floor.sum())}, or "
+            "max_samples=None to use all samples.")
+    keep = np.maximum(floor, (sizes * cap) // total)
+    excess = int(keep.sum()) - cap
+    while excess > 0:  # only when the floor of 3 lifted short demos: trim the longest
+        i = int(np.argmax(keep - floor))
+        cut = min(excess, int(keep[i] - floor[i]))
+        keep[i] -= cut
+        excess -= cut
+    return [np.rint(np.linspace(0, n - 1, k)).astype(np.int64) for n, k in zip(sizes, keep,
+                                                                                strict=True)]
+
+
+def limit_samples(demos: Demonstrations, max_samples: int | None = MAX_FIT_SAMPLES
+                  ) -> tuple[Demonstrations, SampleLimit]:
+    """Thin demonstrations of more than ``max_samples`` samples in all (:func:`thinned_indices`).
+
+    The one rule every learner's ``fit`` applies (``max_samples=`` there). It loses nothing a
+    smooth DS fit can use: the learned field's resolution is set by its mixture components
+    (K ≤ 16 Gaussians, each spanning a stretch of the demonstrations), not by the sampling
+    rate. The fit objectives are means over samples, i.e. Riemann sums of time integrals
+    along the demonstrations; with C = 20 000 evenly spaced samples every component still sees
+    hundreds to thousands of them, and the sum's discretization error is far below the
+    model's own error, while a 1 kHz, 10⁶-sample recording would cost 50x the time and memory
+    for the same field. Positions, velocities (the full-rate estimates, not recomputed) and
+    time stamps are kept at the selected samples; the attractor, the starts, the end points
+    and the demo durations are unchanged.
+
+    Parameters
+    ----------
+    demos : Demonstrations
+    max_samples : int or None, default ``MAX_FIT_SAMPLES``
+        At most this many samples are kept; None keeps all.
+
+    Returns
+    -------
+    demos : Demonstrations
+        ``demos`` itself when nothing is dropped.
+    limit : SampleLimit
+        The counts, for reports (``fit_info_["subsampling"]`` of the learners).
+
+    Raises
+    ------
+    TypeError, ValueError, DataError
+        See :func:`thinned_indices`.
+    """
+    n = demos.n_samples
+    idx = thinned_indices([len(p) for p in demos.positions], max_samples)
+    limit = SampleLimit(n, int(sum(len(i) for i in idx)), max_samples)
+    if not limit.applied:
+        return demos, limit
+    return replace(
+        demos,
+        positions=tuple(_freeze(p[i]) for p, i in zip(demos.positions, idx, strict=True)),
+        velocities=tuple(_freeze(v[i]) for v, i in zip(demos.velocities, idx, strict=True)),
+        times=tuple(_freeze(t[i]) for t, i in zip(demos.times, idx, strict=True)),
+    ), limit
 
 
 def shift_to_attractor(demos: Demonstrations) -> Demonstrations:

@@ -15,7 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_float_array, as_points, check_positive_float, check_positive_int
+from ._validation import (
+    as_float_array,
+    as_points,
+    check_positive_float,
+    check_positive_int,
+    check_random_state,
+)
 from .demos import Demonstrations
 from .ds.spaces import PoseSpace
 from .exceptions import DataError
@@ -37,6 +43,9 @@ __all__ = [
     "quadrilateral_areas",
     "default_grid_size",
     "grid_starts",
+    "halton_design",
+    "GRID_MAX_DIMS",
+    "DESIGN_STARTS",
     "grid_convergence",
     "longest_duration",
     "guaranteed_arrival",
@@ -427,30 +436,53 @@ def grown_box(lower: np.ndarray, upper: np.ndarray, grow: float = 0.5
     return lower - grow * width, upper + grow * width
 
 
+#: Largest dimension whose starts form a regular grid; above it a sampled design is used.
+GRID_MAX_DIMS = 3
+#: Starts of the sampled design in d > ``GRID_MAX_DIMS`` (about the 2-D grid's 10 × 10 and the
+#: 3-D grid's 5 × 5 × 5: the same count budget, whatever d).
+DESIGN_STARTS = 100
+
+
 def grid_starts(demos_or_box: Demonstrations | tuple[Any, Any], *, n_per_dim: int | None = None,
-                grow: float = 0.5) -> np.ndarray:
-    """Starts on a regular grid over the demonstrations' bounding box, grown on every side.
+                grow: float = 0.5, n_starts: int | None = None, random_state: Any = 0
+                ) -> np.ndarray:
+    """Starts covering the demonstrations' bounding box, grown on every side.
 
     Each side of the box is pushed out by ``grow`` times the box's width in that dimension
     (a dimension of zero width is first widened, centred, to the largest width of the others,
-    or to 1.0 when every width is zero). The grid has ``n_per_dim`` points per dimension (default
-    :func:`default_grid_size`), the grown box's corners included.
+    or to 1.0 when every width is zero).
+
+    * d ≤ ``GRID_MAX_DIMS`` (3): a regular grid of ``n_per_dim`` points per dimension
+      (default :func:`default_grid_size`: 10 × 10 in 2-D, 5 × 5 × 5 in 3-D), the grown
+      box's corners included.
+    * d > 3: a regular grid would need n^d points (2⁵⁰ in 50-D); instead ``n_starts``
+      (default ``DESIGN_STARTS`` = 100, the low-dimensional grids' budget) points of a
+      scrambled Halton sequence (Owen, 2017, "A randomized Halton algorithm in R"), seeded by
+      ``random_state``, scaled into the grown box: a quasi-random design that fills the box
+      evenly for any count, deterministic for a given seed.
 
     Parameters
     ----------
     demos_or_box : Demonstrations or (lower (d,), upper (d,))
         Box from :meth:`Demonstrations.bounding_box` (which includes the attractor).
     n_per_dim : int, optional
+        Grid points per dimension (d ≤ 3 only).
     grow : float, default 0.5
+    n_starts : int, optional
+        Size of the sampled design (d > 3 only).
+    random_state : int, default 0
+        Seed of the design (d > 3).
 
     Returns
     -------
-    ndarray (n_per_dim ** d, d)
+    ndarray (n_per_dim ** d, d) for d ≤ 3, (n_starts, d) for d > 3
 
     Raises
     ------
     DataError
         A box whose corners do not match or whose lower corner exceeds the upper one.
+    ValueError
+        ``n_per_dim`` given for d > 3, or ``n_starts`` for d ≤ 3 (each names the other).
     """
     if isinstance(demos_or_box, Demonstrations):
         lower, upper = demos_or_box.bounding_box()
@@ -468,23 +500,57 @@ def grid_starts(demos_or_box: Demonstrations | tuple[Any, Any], *, n_per_dim: in
                 f"{upper}."
             )
     d = lower.shape[0]
+    lo, hi = grown_box(lower, upper, grow)
+    if d > GRID_MAX_DIMS:
+        if n_per_dim is not None:
+            raise ValueError(
+                f"n_per_dim={n_per_dim!r} sets a regular grid, used up to {GRID_MAX_DIMS}-D; "
+                f"these data are {d}-D, whose starts are a sampled design: pass n_starts= "
+                "instead.")
+        count = DESIGN_STARTS if n_starts is None else check_positive_int(n_starts, "n_starts")
+        return lo + (hi - lo) * halton_design(count, d, random_state)
+    if n_starts is not None:
+        raise ValueError(
+            f"n_starts={n_starts!r} sets the sampled design of data above {GRID_MAX_DIMS}-D; "
+            f"these data are {d}-D, whose starts are a regular grid: pass n_per_dim= instead.")
     n = default_grid_size(d) if n_per_dim is None else check_positive_int(
         n_per_dim, "n_per_dim", minimum=2)
-    lo, hi = grown_box(lower, upper, grow)
     axes = [np.linspace(lo[k], hi[k], n) for k in range(d)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
 
 
+def halton_design(n_points: int, n_dims: int, random_state: Any = 0) -> np.ndarray:
+    """``n_points`` points of a scrambled Halton sequence in the unit cube [0, 1)^d.
+
+    Parameters
+    ----------
+    n_points, n_dims : int
+    random_state : int or numpy Generator, default 0
+        Seed of the scrambling (same seed, same points).
+
+    Returns
+    -------
+    ndarray (n_points, n_dims)
+    """
+    from scipy.stats import qmc
+
+    seed = check_random_state(random_state)
+    return qmc.Halton(d=check_positive_int(n_dims, "n_dims"), scramble=True,
+                      seed=seed).random(check_positive_int(n_points, "n_points"))
+
+
 def grid_convergence(model: Any, demos: Demonstrations | tuple[Any, Any], *,
-                     n_per_dim: int | None = None, grow: float = 0.5, **rollout_kw: Any
+                     n_per_dim: int | None = None, grow: float = 0.5,
+                     n_starts: int | None = None, random_state: Any = 0, **rollout_kw: Any
                      ) -> tuple[float, RolloutResult]:
-    """Fraction of grid starts (:func:`grid_starts`) whose rollout converges.
+    """Fraction of grid starts (:func:`grid_starts`; a sampled design above 3-D) whose rollout
+    converges.
 
     Parameters
     ----------
     model : fitted DynamicalSystem
     demos : Demonstrations or (lower, upper)
-    n_per_dim, grow : see :func:`grid_starts`
+    n_per_dim, grow, n_starts, random_state : see :func:`grid_starts`
     **rollout_kw
         Passed to :func:`stableds.rollout.rollout` (dt, max_steps, tol, method, ...).
 
@@ -493,7 +559,8 @@ def grid_convergence(model: Any, demos: Demonstrations | tuple[Any, Any], *,
     fraction : float
     result : RolloutResult
     """
-    starts = grid_starts(demos, n_per_dim=n_per_dim, grow=grow)
+    starts = grid_starts(demos, n_per_dim=n_per_dim, grow=grow, n_starts=n_starts,
+                         random_state=random_state)
     result = rollout(model, starts, **rollout_kw)
     return result.converged_fraction, result
 

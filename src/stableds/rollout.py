@@ -273,11 +273,10 @@ def stability_function(tableau: ButcherTableau, z: Any) -> np.ndarray:
     for i, row in enumerate(tableau.a):
         A[i, :i] = row
     b = np.asarray(tableau.b)
-    zs = np.atleast_1d(np.asarray(z, dtype=complex))
-    out = np.empty(zs.shape, dtype=complex)
-    for j, zj in enumerate(zs.ravel()):
-        u = np.linalg.solve(np.eye(s) - zj * A, np.ones(s))
-        out.flat[j] = 1.0 + zj * (b @ u)
+    zs = np.atleast_1d(np.asarray(z, dtype=complex)).ravel()
+    # One batched solve for every z (a loop of small solves dominated rollouts in high d).
+    u = np.linalg.solve(np.eye(s) - zs[:, None, None] * A, np.ones((len(zs), s, 1)))[..., 0]
+    out = 1.0 + zs * (u @ b)
     return out.reshape(np.shape(z)) if np.ndim(z) else out[0]
 
 

@@ -144,14 +144,36 @@ def _load_model(path: str) -> Any:
     return load(path)
 
 
-def _fit(method: str, demos: Any, k: int | str | None, seed: int) -> tuple[Any, float]:
+def _max_samples(text: str) -> int | str:
+    """``--max-samples``: a positive integer, or ``all`` (no cap)."""
+    if text.strip().lower() == "all":
+        return "all"
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(
+            f"--max-samples must be a positive integer or 'all'; got {text!r}")
+    return value
+
+
+def _fit(method: str, demos: Any, k: int | str | None, seed: int,
+         max_samples: int | str | None = None) -> tuple[Any, float]:
+    from ..demos import Demonstrations
     from ..methods import make_model
 
     model = make_model(method, n_components=k, random_state=seed)
     _progress(f"fitting {method} on {demos.name or 'data'}: {demos.n_demos} demos, "
               f"{demos.n_samples} points ...")
+    kw: dict[str, Any] = {}
+    if max_samples is not None:
+        if not isinstance(demos, Demonstrations):
+            raise ValueError("--max-samples works on position demonstrations only; drop it for "
+                             "pose data.")
+        kw["max_samples"] = None if max_samples == "all" else max_samples
     t0 = time.perf_counter()
-    model.fit(demos)
+    model.fit(demos, **kw)
     elapsed = time.perf_counter() - t0
     _progress(f"  done in {elapsed:.2f} s, K = {getattr(model, 'n_components_', '?')}")
     return model, elapsed
@@ -183,7 +205,10 @@ def cmd_fit(args: argparse.Namespace) -> None:
     out = Path(args.output)
     _check_output(out, args.force)
     demos = _load_data(args.data, args.subsample, args.kind)
-    model, _ = _fit(args.method, demos, _components(args.k), args.seed)
+    model, _ = _fit(args.method, demos, _components(args.k), args.seed, args.max_samples)
+    limit = getattr(model, "fit_info_", {}).get("subsampling")
+    if limit is not None and limit.applied:
+        print(limit.message)
     save(model, out, overwrite=args.force)
     print(f"wrote {out}")
     print(_certificate_line(model, demos))
@@ -510,6 +535,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="model file to write (.json)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--max-samples", type=_max_samples, default=None, metavar="N",
+                   help="fit on at most N samples, evenly spaced in every demo (default 20000; "
+                        "'all' uses every sample)")
     data_opts(p)
 
     p = add("evaluate", cmd_evaluate, "score a model on demonstrations")

@@ -69,13 +69,15 @@ is only used where the file has no time stamps.
 from __future__ import annotations
 
 import csv
+import itertools
 import os
 import re
 import warnings
 import zipfile
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from io import BytesIO, StringIO
+from io import BytesIO, TextIOWrapper
 from pathlib import Path
 from typing import Any
 
@@ -312,20 +314,27 @@ def _scalar(label: str, value: Any, what: str) -> float:
 
 
 # -- CSV reader --------------------------------------------------------------------------------
+#: CSV rows parsed per block: the rows of one block are Python lists of strings only while the
+#: block is converted to float columns, which keeps memory at ~8 bytes per numeric cell.
+CSV_BLOCK_ROWS = 65_536
+
+
 def _read_csv(src: _Source) -> RawData:
     label = src.label
+    comments: list[tuple[int, list[str]]] = []
     try:
-        text = src.data.decode("utf-8-sig")
-        comments: list[tuple[int, list[str]]] = []
-        rows = list(_csv_rows(StringIO(text, newline=""), comments))
+        # Decoded while read (a StringIO of the whole text would hold 4 bytes per character).
+        text = TextIOWrapper(BytesIO(src.data), encoding="utf-8-sig", newline="")
+        rows = _csv_rows(text, comments)
+        first = next(rows, None)
     except (UnicodeDecodeError, csv.Error) as exc:
         raise _unreadable(label, "UTF-8 CSV text", exc) from None
-    if not rows:
+    if first is None:
         raise DataError(f"{label}: the file has no header and no data (only blank or # lines).")
-    header = [h.strip() for h in rows[0][1]]
+    header = [h.strip() for h in first[1]]
     if all(_is_number(h) for h in header):
         raise DataError(
-            f"{label}: line {rows[0][0]} ({','.join(header)}) is numbers, not a header; the "
+            f"{label}: line {first[0]} ({','.join(header)}) is numbers, not a header; the "
             "first line that is not blank or a # comment must name the columns (demo, t, x, ...)."
         )
     lower = [h.lower() for h in header]
@@ -333,45 +342,51 @@ def _read_csv(src: _Source) -> RawData:
         dup = sorted({h for h in lower if lower.count(h) > 1})
         raise DataError(f"{label}: duplicate column name(s) {dup}; give every column its own "
                         "name.")
-    _warn_commented_rows(label, comments, rows[0][0], len(header))
-    if len(rows) == 1:
-        raise DataError(f"{label}: the file has a header but no data rows; add the samples.")
-    data = rows[1:]
-    for line, row in data:
-        if len(row) != len(header):
-            raise DataError(
-                f"{label}: line {line} has {len(row)} field(s) but the header has {len(header)}; "
-                "every row needs one value per column."
-            )
-    lines = np.array([line for line, _ in data], dtype=int)
-    fields = {}
-    for c, column in enumerate(header):
-        cells = [row[c].strip() for _, row in data]
-        if lower[c] in TEXT_COLUMNS:
-            fields[column] = np.array(cells, dtype=object)
-        else:
-            fields[column] = _csv_numbers(label, column, cells, lines)
-    return RawData(label, "csv", fields, lines)
-
-
-def _csv_numbers(label: str, column: str, cells: list[str], lines: np.ndarray) -> np.ndarray:
-    """One column as floats; the message names the first bad cell's line."""
+    blocks: list[list[Any]] = [[] for _ in header]
+    line_blocks = []
     try:
-        if any("_" in cell for cell in cells):
+        while block := list(itertools.islice(rows, CSV_BLOCK_ROWS)):
+            lines = np.array([line for line, _ in block], dtype=int)
+            for line, row in block:
+                if len(row) != len(header):
+                    raise DataError(
+                        f"{label}: line {line} has {len(row)} field(s) but the header has "
+                        f"{len(header)}; every row needs one value per column.")
+            for c, cells in enumerate(zip(*(row for _, row in block), strict=True)):
+                if lower[c] in TEXT_COLUMNS:
+                    blocks[c].extend(cell.strip() for cell in cells)
+                else:
+                    blocks[c].append(_csv_numbers(label, header[c], cells, lines))
+            line_blocks.append(lines)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise _unreadable(label, "UTF-8 CSV text", exc) from None
+    _warn_commented_rows(label, comments, first[0], len(header))
+    if not line_blocks:
+        raise DataError(f"{label}: the file has a header but no data rows; add the samples.")
+    fields = {column: (np.array(blocks[c], dtype=object) if lower[c] in TEXT_COLUMNS
+                       else np.concatenate(blocks[c])) for c, column in enumerate(header)}
+    return RawData(label, "csv", fields, np.concatenate(line_blocks))
+
+
+def _csv_numbers(label: str, column: str, cells: Sequence[str], lines: np.ndarray
+                 ) -> np.ndarray:
+    """One column (or a block of it) as floats; the message names the first bad cell's line."""
+    try:
+        if "_" in "".join(cells):
             raise ValueError
         values = np.array(cells, dtype=float)
     except ValueError:
         for line, cell in zip(lines, cells, strict=True):
-            if not _is_number(cell):
+            if not _is_number(cell.strip()):
                 raise DataError(
-                    f"{label}: line {line}, column {column!r}: {cell!r} is not a number."
+                    f"{label}: line {line}, column {column!r}: {cell.strip()!r} is not a number."
                 ) from None
         raise  # pragma: no cover - numpy refused a cell float() accepts
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         raise DataError(
-            f"{label}: line {lines[bad[0]]}, column {column!r} is {cells[bad[0]]!r}; NaN or "
-            "infinite values are not allowed. Remove or interpolate them."
+            f"{label}: line {lines[bad[0]]}, column {column!r} is {cells[bad[0]].strip()!r}; NaN "
+            "or infinite values are not allowed. Remove or interpolate them."
         )
     return values
 
@@ -406,9 +421,12 @@ def _csv_rows(fh: Any, comments: list[tuple[int, list[str]]]) -> Any:
     """(line number, cells) of every non-blank row; # rows go to ``comments`` instead."""
     reader = csv.reader(fh)
     for row in reader:
-        if not row or all(not cell.strip() for cell in row):
+        if not row:
             continue
-        if row[0].lstrip().startswith("#"):
+        head = row[0].lstrip()
+        if not head and all(not cell.strip() for cell in row):
+            continue
+        if head.startswith("#"):
             comments.append((reader.line_num, row))
             continue
         yield reader.line_num, row

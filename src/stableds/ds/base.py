@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .._validation import as_float_array, as_points, check_is_fitted
-from ..demos import Demonstrations
+from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
 from ..math.lyapunov import StabilityCertificate
@@ -88,8 +88,8 @@ class DynamicalSystem:
         return f"{type(self).__name__}({params})"
 
     # -- learning ----------------------------------------------------------------------------
-    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None
-            ) -> DynamicalSystem:
+    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None,
+            max_samples: int | None = MAX_FIT_SAMPLES) -> DynamicalSystem:
         """Learn the model from demonstrations.
 
         Parameters
@@ -100,6 +100,12 @@ class DynamicalSystem:
             Velocities of the stacked positions.
         attractor : array-like (d,), optional
             Target; required with arrays, overrides ``demos.attractor`` otherwise.
+        max_samples : int or None, default ``stableds.demos.MAX_FIT_SAMPLES`` (20 000)
+            Data with more samples are thinned to at most this many before learning, by the one
+            rule of :func:`stableds.demos.limit_samples` (evenly spaced in time, the same share
+            of every demo, each demo's first and last sample kept; stacked arrays are thinned
+            as one sequence). None uses every sample. ``fit_info_["subsampling"]`` reports it
+            (a :class:`stableds.demos.SampleLimit`).
 
         Returns
         -------
@@ -108,10 +114,13 @@ class DynamicalSystem:
         Raises
         ------
         DataError
-            Malformed data (see :meth:`Demonstrations.from_arrays`).
+            Malformed data (see :meth:`Demonstrations.from_arrays`), or a ``max_samples``
+            below 3 per demonstration.
         """
-        X, Xd, target, demo_obj = _training_data(demos, X_dot, attractor)
+        X, Xd, target, demo_obj, limit = _training_data(demos, X_dot, attractor, max_samples)
+        self.__dict__.pop("fit_info_", None)
         self._fit(X, Xd, target, demo_obj)
+        self.fit_info_ = {**getattr(self, "fit_info_", {}), "subsampling": limit}
         return self
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -357,8 +366,9 @@ def state_array(model: Any, name: str, *, ndim: int | None = None,
     return arr
 
 
-def _training_data(demos: Any, X_dot: Any, attractor: Any
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None]:
+def _training_data(demos: Any, X_dot: Any, attractor: Any, max_samples: int | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None,
+                              SampleLimit]:
     if isinstance(demos, Demonstrations):
         if X_dot is not None:
             raise TypeError("X_dot must not be given together with Demonstrations.")
@@ -368,8 +378,9 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         target = as_float_array(target, "attractor", ndim=1)
         if target.shape != (demos.n_dims,):
             raise DataError(f"attractor must have shape ({demos.n_dims},); got {target.shape}.")
+        demos, limit = limit_samples(demos, max_samples)
         _check_moving(demos.X, demos.X_dot)
-        return demos.X, demos.X_dot, target, demos
+        return demos.X, demos.X_dot, target, demos, limit
     if X_dot is None:
         raise TypeError(
             "fit expects Demonstrations, or positions X with velocities X_dot and an attractor; "
@@ -386,8 +397,12 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         raise DataError(f"attractor must have shape ({X.shape[1]},); got {target.shape}.")
     if len(X) < 3:
         raise DataError(f"X has {len(X)} point(s); at least 3 are needed to fit a model.")
+    idx = thinned_indices([len(X)], max_samples)[0]
+    limit = SampleLimit(len(X), len(idx), max_samples)
+    if limit.applied:
+        X, Xd = X[idx], Xd[idx]
     _check_moving(X, Xd)
-    return X, Xd, target, None
+    return X, Xd, target, None, limit
 
 
 def _check_moving(X: np.ndarray, X_dot: np.ndarray) -> None:

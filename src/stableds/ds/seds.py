@@ -17,7 +17,7 @@ from .._validation import (
     check_positive_float,
     check_positive_int,
 )
-from ..demos import Demonstrations
+from ..demos import MAX_FIT_SAMPLES, Demonstrations
 from ..exceptions import ConvergenceWarning, DataError, ModelFileError, SolverError
 from ..math.gaussian import gmm_log_likelihood
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
@@ -209,8 +209,8 @@ class SEDS(LinearMixtureDS):
         self.far_field = far_field
         self.random_state = random_state
 
-    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None
-            ) -> SEDS:
+    def fit(self, demos: Demonstrations | Any, X_dot: Any = None, *, attractor: Any = None,
+            max_samples: int | None = MAX_FIT_SAMPLES) -> SEDS:
         """Learn the model (see :meth:`DynamicalSystem.fit`).
 
         When ``demos`` is a :class:`Demonstrations` and ``attractor`` is not given, the
@@ -225,7 +225,7 @@ class SEDS(LinearMixtureDS):
         SolverError
             L-BFGS-B failed, or the fitted model does not pass its stability certificate.
         """
-        return super().fit(demos, X_dot, attractor=attractor)
+        return super().fit(demos, X_dot, attractor=attractor, max_samples=max_samples)
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
