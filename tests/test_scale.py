@@ -1,5 +1,5 @@
 """Scale (issue 19): long recordings are thinned by one rule, metrics above 3-D sample their
-starts, and methods too costly in high dimension refuse before they start."""
+starts, and LPV-DS refuses a step 2 too costly in high dimension before it starts."""
 
 from __future__ import annotations
 
@@ -18,10 +18,12 @@ from stableds.demos import (
 )
 from stableds.ds.base import DynamicalSystem
 from stableds.ds.gmr import GMRDS
+from stableds.ds.lpvds import LPVDS
 from stableds.ds.seds import SEDS
-from stableds.exceptions import ConvergenceWarning, DataError
+from stableds.exceptions import ConvergenceWarning, CostError, DataError
 from stableds.io import load
 from stableds.metrics import DESIGN_STARTS, evaluate, grid_convergence, grid_starts, grown_box
+from stableds.optim.lpv import estimate_sdp_cost
 
 
 def _curves(lengths, d=2, seed=0):
@@ -187,3 +189,50 @@ def test_cli_fit_of_a_long_recording_says_it_subsampled(long_csv, tmp_path, caps
         main(["fit", str(long_csv), "-o", str(out), "--force", "--max-samples", "0"])
     assert exc.value.code == 2
     assert "--max-samples must be a positive integer or 'all'" in capsys.readouterr().err
+
+
+# -- high dimension: the cost is estimated before the solve -------------------------------------
+def test_sdp_cost_estimate_grows_with_k_and_d():
+    small = estimate_sdp_cost(2, 10, 7000, constraint="pqlf")
+    assert small.seconds < 1e-2  # LASA-sized problems are never refused
+    qlf = estimate_sdp_cost(50, 10, 2000, constraint="qlf")
+    pqlf = estimate_sdp_cost(50, 10, 2000, constraint="pqlf")
+    joint = estimate_sdp_cost(50, 10, 2000, constraint="pqlf-joint", max_joint_iter=10)
+    assert qlf.p_seconds == 0 and pqlf.p_seconds > 100 and pqlf.a_seconds == qlf.a_seconds
+    assert joint.a_seconds == pytest.approx(21 * qlf.a_seconds)
+    assert qlf.n_unknowns == 10 * 50 ** 2
+    assert estimate_sdp_cost(50, 5, 2000).seconds < pqlf.seconds
+    assert estimate_sdp_cost(40, 10, 2000).seconds < pqlf.seconds
+
+
+def test_lpvds_refuses_a_50d_pqlf_before_clustering():
+    demos = _curves([400] * 5, d=50)
+    with pytest.raises(CostError) as exc:
+        LPVDS(constraint="pqlf").fit(demos)
+    message = str(exc.value)
+    assert "50-D" in message and "estimated at ~" in message
+    assert "above max_sdp_seconds=120" in message and "max_sdp_seconds=None" in message
+    assert "constraint='qlf'" in message
+    assert not hasattr(LPVDS(), "A_")
+
+
+def test_lpvds_refuses_after_clustering_and_names_the_k_that_fits():
+    demos = _curves([100] * 5, d=12)
+    with pytest.raises(CostError, match=r"K=12: .* fewer components \(n_components=8\)"):
+        LPVDS(constraint="qlf", n_components=12, max_sdp_seconds=1.0).fit(demos)
+    with pytest.raises(ValueError, match="max_sdp_seconds must be a finite number > 0"):
+        LPVDS(max_sdp_seconds=0).fit(demos)
+
+
+def test_cli_refuses_a_costly_fit_in_one_line(tmp_path, capsys):
+    demos = _curves([400] * 5, d=50)  # 2000 samples: the P estimation alone is over budget
+    rows = [np.column_stack([np.full(len(p), m), p]) for m, (p, _, _) in enumerate(demos)]
+    path = tmp_path / "hd.csv"
+    np.savetxt(path, np.vstack(rows), delimiter=",", comments="",
+               header=",".join(["demo"] + [f"x{i}" for i in range(50)]))
+    with pytest.raises(SystemExit) as exc:
+        main(["fit", str(path), "--method", "lpvds-pqlf", "-o", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1
+    assert err[0].startswith("stableds: error: LPV-DS (constraint='pqlf') on 50-D data")
+    assert not (tmp_path / "m.json").exists()

@@ -12,6 +12,7 @@ __all__ = [
     "NotFittedError",
     "SolverError",
     "ModelFileError",
+    "CostError",
     "ConvergenceWarning",
     "StepSizeWarning",
 ]
@@ -48,6 +49,11 @@ class SolverError(StableDSError, RuntimeError):
 
 class ModelFileError(StableDSError, ValueError):
     """A model file is missing a field, has an unknown schema version or is corrupted."""
+
+
+class CostError(StableDSError, ValueError):
+    """A computation whose estimated cost, known from the problem size before it starts, is
+    above its budget; the message gives the estimate and the setting that changes it."""
 
 
 class ConvergenceWarning(UserWarning):

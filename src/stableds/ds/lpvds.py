@@ -24,11 +24,16 @@ from .._validation import (
     check_positive_int,
 )
 from ..demos import Demonstrations
-from ..exceptions import DataError
+from ..exceptions import CostError, DataError
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
 from ..mixture import fit_clustering
 from ..mixture.gmm import CRITERIA
-from ..optim.lpv import LPV_CONSTRAINTS, data_scales, learn_lpv_parameters
+from ..optim.lpv import (
+    LPV_CONSTRAINTS,
+    data_scales,
+    estimate_sdp_cost,
+    learn_lpv_parameters,
+)
 from .base import (
     LinearMixtureDS,
     check_convergent_data,
@@ -78,6 +83,13 @@ class LPVDS(LinearMixtureDS):
         Smallest eigenvalue allowed for P (normalized to trace d).
     max_joint_iter : int, default 10
         Rounds of the O2 alternation.
+    max_sdp_seconds : float or None, default 120
+        Budget of step 2. Its time is estimated from d, K and N before it starts
+        (:func:`~stableds.optim.lpv.estimate_sdp_cost`: about K^1.6·d⁴, negligible in 2-D and
+        3-D, minutes from d ≈ 45); ``fit`` raises :class:`~stableds.exceptions.CostError`
+        when the estimate exceeds the budget — before step 1 for the part known without K, else
+        right after step 1 — with the estimate and the settings that bring it down. None
+        solves whatever the estimate.
     random_state : int, default 0
 
     Learned attributes
@@ -99,7 +111,8 @@ class LPVDS(LinearMixtureDS):
     def __init__(self, *, constraint: str = "pqlf", clustering: Any = "gmm",
                  n_components: int | str = "bic", k_max: int = 10, reg_covar: float = 1e-6,
                  n_init: int = 2, margin: float | str = "auto", p_min_eig: float = 0.1,
-                 max_joint_iter: int = 10, random_state: int | None = 0) -> None:
+                 max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
+                 random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
         self.n_components = n_components
@@ -109,6 +122,7 @@ class LPVDS(LinearMixtureDS):
         self.margin = margin
         self.p_min_eig = p_min_eig
         self.max_joint_iter = max_joint_iter
+        self.max_sdp_seconds = max_sdp_seconds
         self.random_state = random_state
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -119,7 +133,10 @@ class LPVDS(LinearMixtureDS):
         else:
             check_positive_float(self.margin, "margin")
         check_positive_int(self.max_joint_iter, "max_joint_iter")
+        if self.max_sdp_seconds is not None:
+            check_positive_float(self.max_sdp_seconds, "max_sdp_seconds")
         n_unique = check_convergent_data(X, X_dot, attractor, demos)
+        self._check_cost(X.shape[1], None, len(X))  # the part known before K: P, one component
         margin = self.margin
         if margin == "auto":
             s_x, s_v = data_scales(X - attractor, X_dot)
@@ -133,6 +150,7 @@ class LPVDS(LinearMixtureDS):
             raise DataError(f"clustering returned means {mix.means.shape} and covariances "
                             f"{mix.covariances.shape}; expected (K, {X.shape[1]}) and "
                             f"(K, {X.shape[1]}, {X.shape[1]}) position components.")
+        self._check_cost(d, K, len(X))
         zeros = np.zeros((K, d, d))
         try:
             gamma = mixture_gamma(X, mixture_cache(mix.weights, mix.means, mix.covariances,
@@ -154,6 +172,35 @@ class LPVDS(LinearMixtureDS):
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
         self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A,
                           attractor_offsets(sol.A, attractor), attractor)
+
+    def _check_cost(self, d: int, K: int | None, n: int) -> None:
+        """Refuse a step 2 whose estimated time exceeds ``max_sdp_seconds`` (K None: the lower
+        bound K = 1, checked before the clustering)."""
+        if self.max_sdp_seconds is None:
+            return
+        limit = float(self.max_sdp_seconds)
+        cost = estimate_sdp_cost(d, K or 1, n, constraint=self.constraint,
+                                 max_joint_iter=self.max_joint_iter)
+        if cost.seconds <= limit:
+            return
+        fixes = []
+        fits = [k for k in range(1, (K or 1)) if estimate_sdp_cost(
+            d, k, n, constraint=self.constraint, max_joint_iter=self.max_joint_iter
+        ).seconds <= limit]
+        if fits:
+            fixes.append(f"fewer components (n_components={fits[-1]})")
+        if self.constraint != "qlf" and estimate_sdp_cost(d, K or 1, n, constraint="qlf"
+                                                          ).seconds <= limit:
+            fixes.append("constraint='qlf' (no P estimation)")
+        d_max = int((limit / max(cost.seconds, 1e-300)) ** 0.25 * d)
+        fixes.append(f"fewer dimensions (about {max(d_max, 1)}-D or less, e.g. by PCA)")
+        what = f"K={K}" if K is not None else "K ≥ 1"
+        raise CostError(
+            f"LPV-DS (constraint={self.constraint!r}) on {d}-D data with {what}: step 2 is "
+            f"estimated at ~{cost.seconds:.0f} s CPU (P estimation {cost.p_seconds:.0f} s + A "
+            f"step {cost.a_seconds:.0f} s for {cost.n_unknowns:,} unknowns; the time grows "
+            f"about as K^1.6·d⁴), above max_sdp_seconds={limit:g}. Use "
+            f"{', or '.join(fixes)}; or pass max_sdp_seconds=None to solve anyway.")
 
     def _cluster(self, X: np.ndarray, X_dot: np.ndarray, n_unique: int) -> Any:
         if isinstance(self.clustering, str) and self.clustering == "gmm":

@@ -62,6 +62,8 @@ __all__ = [
     "fit_lpv_joint",
     "repair_lmi",
     "learn_lpv_parameters",
+    "SdpCost",
+    "estimate_sdp_cost",
 ]
 
 LPV_CONSTRAINTS = ("qlf", "pqlf", "pqlf-joint")
@@ -460,6 +462,77 @@ def repair_lmi(A: np.ndarray, P: np.ndarray, margin: float) -> np.ndarray:
         tau = 1e-9 * max(float(np.abs(eigs[k]).max()), margin, np.finfo(float).tiny)
         A[k] = A[k] - (0.5 * (lam + margin) + tau) * P_inv
     return A
+
+
+# --------------------------------------------------------------------------- cost -------
+#: Calibration of :func:`estimate_sdp_cost`: CPU seconds (Clarabel, one BLAS thread) on the
+#: project's 2-core AMD EPYC machine, fitted to solves with d = 15-40 and K = 1-12
+#: (``benchmarks/README.md``, "Scale (issue 19)"). P estimation on 2000 points, per d⁴ ...
+SDP_SECONDS_P = 2.1e-5
+#: ... and the A-step SDP, per K^1.6 · d⁴.
+SDP_SECONDS_A = 1.7e-6
+SDP_K_EXPONENT = 1.6
+
+
+@dataclass(frozen=True)
+class SdpCost:
+    """Estimated solve time of LPV-DS step 2, in CPU seconds (see :func:`estimate_sdp_cost`).
+
+    Attributes
+    ----------
+    p_seconds : float
+        P estimation (P-QLF only, else 0).
+    a_seconds : float
+        The A-step SDP(s): one, or 1 + 2·max_joint_iter for ``"pqlf-joint"``.
+    n_unknowns : int
+        Unknowns of one A-step SDP, K·d².
+    """
+
+    p_seconds: float
+    a_seconds: float
+    n_unknowns: int
+
+    @property
+    def seconds(self) -> float:
+        return self.p_seconds + self.a_seconds
+
+
+def estimate_sdp_cost(n_dims: int, n_components: int, n_points: int, *,
+                      constraint: str = "pqlf", max_joint_iter: int = 10) -> SdpCost:
+    """Estimated time of step 2 from the problem size alone, before anything is solved.
+
+    An interior-point solver factors, at every iteration, a system in which each LMI
+    A_kᵀP + P A_k ⪯ −mI couples all d² entries of A_k (and the estimate of P all d² entries of
+    P), so the time grows like (d²)² = d⁴ per matrix; the components are coupled through the
+    dense objective factor R (K·d × K·d), which gives about K^1.6 (measured). The rule:
+
+        P estimation:  SDP_SECONDS_P · (min(N, 2000) / 2000) · d⁴     (P-QLF, O2 and O3)
+        one A step:    SDP_SECONDS_A · K^1.6 · d⁴
+
+    ``"qlf"`` solves one A step, ``"pqlf"`` estimates P and solves one A step, ``"pqlf-joint"``
+    adds up to ``max_joint_iter`` rounds of an A step and a P step of the same size (an upper
+    estimate: the alternation usually stops earlier). In 2-D and 3-D every term is below a
+    millisecond; at d = 50 the P estimation alone is about 130 s and a 10-component A step
+    about 430 s, close to the 564 s measured for LPV-DS P-QLF on 50-D data (issue 19).
+
+    Parameters
+    ----------
+    n_dims, n_components, n_points : int
+        d, K and the number of training samples N.
+    constraint : {"qlf", "pqlf", "pqlf-joint"}
+    max_joint_iter : int
+
+    Returns
+    -------
+    SdpCost
+    """
+    check_option(constraint, "constraint", LPV_CONSTRAINTS)
+    d4 = float(n_dims) ** 4
+    p = 0.0 if constraint == "qlf" else SDP_SECONDS_P * min(n_points, 2000) / 2000 * d4
+    a = SDP_SECONDS_A * float(n_components) ** SDP_K_EXPONENT * d4
+    if constraint == "pqlf-joint":
+        a *= 1 + 2 * max_joint_iter
+    return SdpCost(p_seconds=p, a_seconds=a, n_unknowns=int(n_components * n_dims ** 2))
 
 
 # ------------------------------------------------------------------------- whole step 2 --
