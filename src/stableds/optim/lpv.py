@@ -513,7 +513,7 @@ def estimate_sdp_cost(n_dims: int, n_components: int, n_points: int, *,
     adds up to ``max_joint_iter`` rounds of an A step and a P step of the same size (an upper
     estimate: the alternation usually stops earlier). In 2-D and 3-D every term is below a
     millisecond; at d = 50 the P estimation alone is about 130 s and a 10-component A step
-    about 430 s, close to the 564 s measured for LPV-DS P-QLF on 50-D data (issue 19).
+    about 420 s, close to the 564 s measured for LPV-DS P-QLF on 50-D data (issue 19).
 
     Parameters
     ----------
