@@ -102,7 +102,7 @@ def test_every_fit_applies_the_rule_and_reports_it():
     demos = _curves([15_000, 15_000])
     model = GMRDS(n_components=2, n_init=1).fit(demos)
     limit = model.fit_info_["subsampling"]
-    assert (limit.n_given, limit.n_used, limit.max_samples) == (30_000, 20_000, MAX_FIT_SAMPLES)
+    assert (limit.n_given, limit.n_used, limit.max_samples) == (30_000, 10_000, MAX_FIT_SAMPLES)
     # One shared path: the fit equals a fit on the thinned demonstrations with no cap.
     thin, _ = limit_samples(demos)
     direct = GMRDS(n_components=2, n_init=1).fit(thin, max_samples=None)
@@ -180,7 +180,7 @@ def test_cli_fit_of_a_long_recording_says_it_subsampled(long_csv, tmp_path, caps
     code = main(["fit", str(long_csv), "--method", "gmr", "-k", "2", "-o", str(out)])
     text = capsys.readouterr().out
     assert code == 0
-    assert "subsampled 100,000 -> 20,000 samples (rule:" in text
+    assert "subsampled 100,000 -> 10,000 samples (rule:" in text
     assert load(out).n_dims_ == 2
     code = main(["fit", str(long_csv), "--method", "gmr", "-k", "2", "-o", str(out), "--force",
                  "--max-samples", "5000"])

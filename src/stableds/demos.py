@@ -38,9 +38,11 @@ __all__ = [
 MIN_SAMPLES = 3
 VELOCITY_METHODS = ("forward", "central")
 #: Default ``max_samples`` of every learner's ``fit``: demonstrations with more samples in all
-#: are thinned to this many by :func:`limit_samples` before learning. About 3x the LASA shapes'
-#: 7 000 samples (thesis3d: 3 282), so the datasets of the published benchmarks are never thinned.
-MAX_FIT_SAMPLES = 20_000
+#: are thinned to this many by :func:`limit_samples` before learning. Above the LASA shapes'
+#: 7 000 samples (3 500 in ``stableds bench``; thesis3d: 3 282), so the datasets of the published
+#: benchmarks are never thinned; low enough that the slowest method, SEDS, fits a thinned
+#: 10⁶-row recording within a minute (``benchmarks/README.md``, "Scale (issue 19)").
+MAX_FIT_SAMPLES = 10_000
 
 
 def _freeze(arr: np.ndarray) -> np.ndarray:
@@ -422,7 +424,7 @@ class SampleLimit:
 
     @property
     def message(self) -> str:
-        """One line for the user, e.g. ``subsampled 1,000,000 -> 20,000 samples (...)``."""
+        """One line for the user, e.g. ``subsampled 1,000,000 -> 10,000 samples (...)``."""
         if not self.applied:
             cap = "no cap" if self.max_samples is None else f"max_samples={self.max_samples:,}"
             return f"all {self.n_given:,} samples used ({cap})"
@@ -490,9 +492,9 @@ def limit_samples(demos: Demonstrations, max_samples: int | None = MAX_FIT_SAMPL
     smooth DS fit can use: the learned field's resolution is set by its mixture components
     (K ≤ 16 Gaussians, each spanning a stretch of the demonstrations), not by the sampling
     rate. The fit objectives are means over samples, i.e. Riemann sums of time integrals
-    along the demonstrations; with C = 20 000 evenly spaced samples every component still sees
-    hundreds to thousands of them, and the sum's discretization error is far below the
-    model's own error, while a 1 kHz, 10⁶-sample recording would cost 50x the time and memory
+    along the demonstrations; with C = 10 000 evenly spaced samples every component still sees
+    hundreds of them, and the sum's discretization error is far below the
+    model's own error, while a 10⁶-sample recording would cost 100x the time and memory
     for the same field. Positions, velocities (the full-rate estimates, not recomputed) and
     time stamps are kept at the selected samples; the attractor, the starts, the end points
     and the demo durations are unchanged.

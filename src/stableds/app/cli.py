@@ -536,7 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--max-samples", type=_max_samples, default=None, metavar="N",
-                   help="fit on at most N samples, evenly spaced in every demo (default 20000; "
+                   help="fit on at most N samples, evenly spaced in every demo (default 10000; "
                         "'all' uses every sample)")
     data_opts(p)
 

@@ -100,7 +100,7 @@ class DynamicalSystem:
             Velocities of the stacked positions.
         attractor : array-like (d,), optional
             Target; required with arrays, overrides ``demos.attractor`` otherwise.
-        max_samples : int or None, default ``stableds.demos.MAX_FIT_SAMPLES`` (20 000)
+        max_samples : int or None, default ``stableds.demos.MAX_FIT_SAMPLES`` (10 000)
             Data with more samples are thinned to at most this many before learning, by the one
             rule of :func:`stableds.demos.limit_samples` (evenly spaced in time, the same share
             of every demo, each demo's first and last sample kept; stacked arrays are thinned
