@@ -16,6 +16,7 @@ __all__ = [
     "ModelFileError",
     "LimitError",
     "WriteError",
+    "CostError",
     "ConvergenceWarning",
     "StepSizeWarning",
 ]
@@ -69,6 +70,11 @@ class LimitError(DataError, ModelFileError):
 class WriteError(StableDSError, OSError):
     """A file could not be written (a full disk, a read-only file system, no permission); the
     message names the file and the reason. Nothing partial is left behind."""
+
+
+class CostError(StableDSError, ValueError):
+    """A computation whose estimated cost, known from the problem size before it starts, is
+    above its budget; the message gives the estimate and the setting that changes it."""
 
 
 class ConvergenceWarning(UserWarning):

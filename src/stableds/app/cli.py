@@ -236,8 +236,24 @@ def _load_model(path: str) -> Any:
     return load(path)
 
 
+def _max_samples(text: str) -> int | str:
+    """``--max-samples``: a positive integer, or ``all`` (no cap)."""
+    if text.strip().lower() == "all":
+        return "all"
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(
+            f"--max-samples must be a positive integer or 'all'; got {text!r}")
+    return value
+
+
 def _fit(method: str, demos: Any, k: int | str | None, seed: int, *,
-         settings: Sequence[str] = (), attractor: str | None = None) -> tuple[Any, float]:
+         settings: Sequence[str] = (), attractor: str | None = None,
+         max_samples: int | str | None = None) -> tuple[Any, float]:
+    from ..demos import Demonstrations
     from ..methods import make_model
 
     model = make_model(method, n_components=k, random_state=seed)
@@ -245,10 +261,16 @@ def _fit(method: str, demos: Any, k: int | str | None, seed: int, *,
     target = None if attractor is None else _vector(attractor, "--attractor")
     _progress(f"fitting {method} on {demos.name or 'data'}: {demos.n_demos} demos, "
               f"{demos.n_samples} points ...")
+    kw: dict[str, Any] = {}
+    if max_samples is not None:
+        if not isinstance(demos, Demonstrations):
+            raise ValueError("--max-samples works on position demonstrations only; drop it for "
+                             "pose data.")
+        kw["max_samples"] = None if max_samples == "all" else max_samples
     bar = _ProgressBar() if _show_progress() else None
     t0 = time.perf_counter()
     try:
-        model.fit(demos, attractor=target, progress=bar)
+        model.fit(demos, attractor=target, progress=bar, **kw)
     finally:
         if bar is not None:
             bar.close()
@@ -299,7 +321,10 @@ def cmd_fit(args: argparse.Namespace) -> None:
     _check_output(out, args.force)
     demos = _load_data(args.data, args.subsample, args.kind, args.dt, **_bag_options(args))
     model, _ = _fit(_fit_method(args.method, demos), demos, _components(args.k), args.seed,
-                    settings=args.set, attractor=args.attractor)
+                    settings=args.set, attractor=args.attractor, max_samples=args.max_samples)
+    limit = getattr(model, "fit_info_", {}).get("subsampling")
+    if limit is not None and limit.applied:
+        print(limit.message)
     save(model, out, overwrite=args.force)
     print(f"wrote {out}")
     print(_certificate_line(model, demos))
@@ -678,6 +703,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attractor", default=None, metavar="X,Y[,Z...]",
                    help="the target (default: the data's own, else the mean end point)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--max-samples", type=_max_samples, default=None, metavar="N",
+                   help="fit on at most N samples, evenly spaced in every demo (default 10000; "
+                        "'all' uses every sample)")
     data_opts(p)
 
     p = add("evaluate", cmd_evaluate, "score a model on demonstrations")

@@ -20,7 +20,7 @@ from sklearn.base import BaseEstimator
 
 from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted
-from ..demos import Demonstrations
+from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
 from ..math.lyapunov import StabilityCertificate
@@ -143,7 +143,8 @@ class DynamicalSystem(BaseEstimator):
 
     # -- learning ----------------------------------------------------------------------------
     def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
-            progress: ProgressCallback | None = None) -> DynamicalSystem:
+            progress: ProgressCallback | None = None,
+            max_samples: int | None = MAX_FIT_SAMPLES) -> DynamicalSystem:
         """Learn the model from demonstrations, or from positions and velocities.
 
         Parameters
@@ -163,6 +164,12 @@ class DynamicalSystem(BaseEstimator):
             Called with a :class:`stableds.Progress` after every iteration of the fit's
             iterative steps (SEDS' solver, the PC-GMM / DAMM samplers, nested learners
             included); the library itself never prints. See :mod:`stableds._progress`.
+        max_samples : int or None, default ``stableds.demos.MAX_FIT_SAMPLES`` (10 000)
+            Data with more samples are thinned to at most this many before learning, by the one
+            rule of :func:`stableds.demos.limit_samples` (evenly spaced in time, the same share
+            of every demo, each demo's first and last sample kept; stacked arrays are thinned
+            as one sequence). None uses every sample. ``fit_info_["subsampling"]`` reports it
+            (a :class:`stableds.demos.SampleLimit`).
 
         Returns
         -------
@@ -171,11 +178,14 @@ class DynamicalSystem(BaseEstimator):
         Raises
         ------
         DataError
-            Malformed data (see :meth:`Demonstrations.from_arrays`), or no attractor.
+            Malformed data (see :meth:`Demonstrations.from_arrays`), no attractor, or a
+            ``max_samples`` below 3 per demonstration.
         """
         with reporting(progress):
-            Xs, Xd, target, demo_obj = _training_data(X, y, attractor)
+            Xs, Xd, target, demo_obj, limit = _training_data(X, y, attractor, max_samples)
+            self.__dict__.pop("fit_info_", None)
             self._fit(Xs, Xd, target, demo_obj)
+        self.fit_info_ = {**getattr(self, "fit_info_", {}), "subsampling": limit}
         self.n_features_in_ = int(Xs.shape[1])
         return self
 
@@ -576,8 +586,9 @@ def check_spd_field(model: Any, name: str) -> np.ndarray:
     return S
 
 
-def _training_data(demos: Any, X_dot: Any, attractor: Any
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None]:
+def _training_data(demos: Any, X_dot: Any, attractor: Any, max_samples: int | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Demonstrations | None,
+                              SampleLimit]:
     if isinstance(demos, Demonstrations):
         if X_dot is not None:
             raise TypeError("y (velocities) must not be given together with Demonstrations.")
@@ -587,8 +598,9 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         target = as_float_array(target, "attractor", ndim=1)
         if target.shape != (demos.n_dims,):
             raise DataError(f"attractor must have shape ({demos.n_dims},); got {target.shape}.")
+        demos, limit = limit_samples(demos, max_samples)
         _check_moving(demos.X, demos.X_dot)
-        return demos.X, demos.X_dot, target, demos
+        return demos.X, demos.X_dot, target, demos, limit
     if X_dot is None:
         raise TypeError(
             "fit expects Demonstrations, or positions X with velocities y and an attractor; "
@@ -606,8 +618,12 @@ def _training_data(demos: Any, X_dot: Any, attractor: Any
         raise DataError(f"attractor must have shape ({X.shape[1]},); got {target.shape}.")
     if len(X) < 3:
         raise DataError(f"X has {len(X)} point(s); at least 3 are needed to fit a model.")
+    idx = thinned_indices([len(X)], max_samples)[0]
+    limit = SampleLimit(len(X), len(idx), max_samples)
+    if limit.applied:
+        X, Xd = X[idx], Xd[idx]
     _check_moving(X, Xd)
-    return X, Xd, target, None
+    return X, Xd, target, None, limit
 
 
 def _check_moving(X: np.ndarray, X_dot: np.ndarray) -> None:

@@ -17,7 +17,7 @@ from .._validation import (
     check_positive_float,
     check_positive_int,
 )
-from ..demos import Demonstrations
+from ..demos import MAX_FIT_SAMPLES, Demonstrations
 from ..exceptions import ConvergenceWarning, DataError, ModelFileError, SolverError
 from ..math.gaussian import gmm_log_likelihood
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
@@ -211,7 +211,7 @@ class SEDS(LinearMixtureDS):
         self.random_state = random_state
 
     def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
-            progress: Any = None) -> SEDS:
+            progress: Any = None, max_samples: int | None = MAX_FIT_SAMPLES) -> SEDS:
         """Learn the model (see :meth:`DynamicalSystem.fit`).
 
         When ``X`` is a :class:`Demonstrations` and ``attractor`` is not given, the
@@ -227,7 +227,8 @@ class SEDS(LinearMixtureDS):
         SolverError
             L-BFGS-B failed, or the fitted model does not pass its stability certificate.
         """
-        return super().fit(X, y, attractor=attractor, progress=progress)
+        return super().fit(X, y, attractor=attractor, progress=progress,
+                           max_samples=max_samples)
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
