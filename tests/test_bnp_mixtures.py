@@ -282,3 +282,30 @@ def test_bic_sweep_stops_after_two_rises_and_scores_match_definition():
     assert early.scores[1] == pytest.approx(-2 * ll * len(X) + 5 * np.log(len(X)))
     with pytest.raises(ValueError, match="patience must be an integer >= 1; got 0"):
         fit_gmm(X, "bic", patience=0)
+
+
+def test_dpgmm_finds_the_blobs_prunes_empty_sticks_and_is_seeded():
+    from stableds.mixture import DPGMM
+
+    X, V, truth = _segments()
+    est = DPGMM(n_components=15, random_state=0).fit(X, V)
+    # Positions only: the overlapping A/B blob and C; never the 15 sticks of the truncation.
+    assert 2 <= est.n_components_ < 15
+    assert np.all(est.weights_ >= 0.01) and est.weights_.sum() == pytest.approx(1.0)
+    assert all(is_spd(c) for c in est.covariances_)
+    again = DPGMM(n_components=15, random_state=0).fit(X, V)
+    np.testing.assert_array_equal(est.means_, again.means_)
+    # C (far away, moving +y) never shares a component with A/B.
+    assert not set(est.labels_[truth == 2]) & set(est.labels_[truth < 2])
+
+
+def test_dpgmm_through_fit_clustering_and_bad_settings():
+    from stableds.mixture import DPGMM
+
+    X, V, _ = _segments(60)
+    mix = fit_clustering("dpgmm", X, V, random_state=1)
+    assert mix.means.shape[1] == 2 and len(mix.labels) == len(X)
+    with pytest.raises(ValueError, match="min_weight"):
+        DPGMM(min_weight=-1).fit(X, V)
+    with pytest.raises(DataError):
+        DPGMM().fit(X, V[:-1])

@@ -69,3 +69,33 @@ def test_em_from_a_given_start_matches_sklearn_from_the_same_start():
     ref_order = np.lexsort(ref.means_.T)
     np.testing.assert_allclose(ours.means[order], ref.means_[ref_order], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(ours.weights[order], ref.weights_[ref_order], atol=1e-5)
+
+
+def test_the_sweep_stops_when_the_criterion_has_not_improved_for_patience_k():
+    from stableds.mixture.gmm import EMResult, _sweep
+
+    X = np.zeros((100, 1))
+    # Criterion (BIC) per K falls to K = 3, then a local dip at K = 5 that is not a new best.
+    target = {1: 50.0, 2: 30.0, 3: 10.0, 4: 25.0, 5: 20.0, 6: 40.0, 7: 5.0, 8: 60.0}
+
+    def screen(k):
+        n_params = k - 1 + k * 1 + k * 1
+        ll = -(target[k] - n_params * np.log(100)) / (2.0 * 100)
+        return EMResult(np.ones(k) / k, np.zeros((k, 1)), np.ones((k, 1, 1)), ll, True)
+
+    best, scores = _sweep(X, list(target), "bic", 3, screen)
+    # K = 4, 5, 6 do not beat K = 3 (K = 5 is below K = 4 but not below the best): stop at 6.
+    assert list(scores) == [1, 2, 3, 4, 5, 6] and best.n_components == 3
+    best, scores = _sweep(X, list(target), "bic", None, screen)
+    assert best.n_components == 7 and len(scores) == 8
+
+
+def test_a_swept_k_is_scored_by_the_best_of_its_restarts():
+    X = _sshape()
+    swept = fit_gmm(X, "bic", k_max=6, n_init=3, random_state=1)
+    for k, score in swept.scores.items():
+        fixed = fit_gmm(X, k, n_init=3, random_state=1)
+        n, D = X.shape
+        n_params = k - 1 + k * D + k * D * (D + 1) // 2
+        ll = float(np.mean(gmm_log_likelihood(X, fixed.weights, fixed.means, fixed.covariances)))
+        assert score == pytest.approx(-2.0 * ll * n + n_params * np.log(n), rel=1e-6)

@@ -341,3 +341,82 @@ def test_inaccurate_status_that_certifies_is_recorded_not_warned(curved, monkeyp
     with pytest.raises(SolverError, match="optimal_inaccurate") as info:
         learn_lpv_parameters(E, curved.X_dot, g, constraint="qlf")
     assert info.value.status == "optimal_inaccurate"
+
+
+def _two_regions():
+    """Points along a line (component 0) and a handful of points near a far corner that one
+    component explains alone (component 1): its off-line directions are not seen by the data."""
+    rng = np.random.default_rng(0)
+    t = np.linspace(1.0, 0.05, 200)
+    E0 = np.stack([t, 0.02 * rng.standard_normal(200)], axis=1)
+    V0 = -E0 * 1.0
+    E1 = np.array([[0.3, 0.8], [0.31, 0.81], [0.29, 0.79]])
+    V1 = np.array([[-30.0, 10.0], [-31.0, 10.5], [-29.0, 9.5]])  # a burst of speed on few points
+    E, V = np.vstack([E0, E1]), np.vstack([V0, V1])
+    gamma = np.zeros((len(E), 2))
+    gamma[:200, 0] = 1.0
+    gamma[200:, 1] = 1.0
+    return E, V, gamma
+
+
+def test_the_gain_bound_caps_every_component_at_c_times_the_data_rate():
+    from stableds.optim.lpv import data_gain_rate
+
+    E, V, gamma = _two_regions()
+    free = learn_lpv_parameters(E, V, gamma, constraint="qlf", gain_bound=None)
+    rate = data_gain_rate(E, V)
+    gains_free = np.linalg.norm(free.A, 2, axis=(1, 2))
+    assert gains_free.max() > 2.0 * rate  # unbounded, the few-point component runs away
+    sol = learn_lpv_parameters(E, V, gamma, constraint="qlf", gain_bound=2.0)
+    gains = np.linalg.norm(sol.A, 2, axis=(1, 2))
+    assert gains.max() <= 2.0 * rate * (1 + 1e-4)
+    assert sol.details["max_gain_scaled"] <= sol.details["gain_bound_scaled"] * (1 + 1e-4)
+    assert certify_ok(sol)
+
+
+def certify_ok(sol):
+    from stableds.math.lyapunov import certify_linear_mixture
+
+    d = sol.A.shape[-1]
+    return certify_linear_mixture(sol.A, np.zeros(sol.A.shape[:2]), np.zeros(d), P=sol.P,
+                                  margin=sol.margin).holds
+
+
+@pytest.mark.parametrize("constraint", ["pqlf", "pqlf-joint"])
+def test_a_gain_bound_below_the_margin_is_raised_and_stays_feasible(constraint):
+    from stableds.optim.lpv import feasible_gain_bound
+
+    E, V, gamma = _two_regions()
+    sol = learn_lpv_parameters(E, V, gamma, constraint=constraint, margin=0.5, gain_bound=1e-6)
+    assert certify_ok(sol)
+    imposed = sol.details["gain_bound_scaled"]
+    assert imposed == pytest.approx(feasible_gain_bound(0.0, sol.P, 0.5 + 1e-4), rel=1e-9)
+    assert sol.details["max_gain_scaled"] <= imposed * (1 + 1e-4)
+
+
+def test_lpvds_gain_bound_setting_is_checked_and_used():
+    demos = _curved_2d()
+    with pytest.raises(ValueError, match="gain_bound"):
+        LPVDS(gain_bound=-1.0).fit(demos)
+    bounded = LPVDS(constraint="qlf", gain_bound=1.5).fit(demos)
+    v_max = np.linalg.norm(demos.X_dot, axis=1).max()
+    r_max = np.linalg.norm(demos.X - bounded.attractor_, axis=1).max()
+    limit = max(1.5 * v_max / r_max,
+                bounded.fit_info_["gain_bound_scaled"] * bounded.fit_info_["velocity_scale"]
+                / bounded.fit_info_["position_scale"])
+    assert np.linalg.norm(bounded.A_, 2, axis=(1, 2)).max() <= limit * (1 + 1e-4)
+    assert "gain_bound_scaled" not in LPVDS(constraint="qlf", gain_bound=None).fit(
+        demos).fit_info_
+
+
+def test_lpvds_on_the_dirichlet_process_baseline_is_certified_and_named():
+    from stableds.methods import make_model
+
+    demos = _curved_2d()
+    model = make_model("lpvds-dpgmm-pqlf", random_state=0)
+    assert model.clustering == "dpgmm"
+    model.fit(demos)
+    assert model.stability_certificate().holds
+    assert 1 <= model.n_components_ < 20
+    with pytest.raises(ValueError, match="infers the number of components"):
+        make_model("lpvds-dpgmm-pqlf", n_components=3)

@@ -42,6 +42,9 @@ METHODS: dict[str, tuple[dict[str, Any], str]] = {
                          "LPV-DS on a PC-GMM mixture, P-QLF"),
     "lpvds-damm-pqlf": ({"class": "LPVDS", "params": {"constraint": "pqlf", "clustering": "damm"}},
                         "LPV-DS on a DAMM mixture, P-QLF"),
+    "lpvds-dpgmm-pqlf": ({"class": "LPVDS",
+                          "params": {"constraint": "pqlf", "clustering": "dpgmm"}},
+                         "LPV-DS on a plain Dirichlet-process GMM (positions only), P-QLF"),
     "pose": ({"class": "PoseDS", "params": {}},
              "position (LPV-DS P-QLF) + orientation (quaternion LPV-DS QLF), for poses"),
 }

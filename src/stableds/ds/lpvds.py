@@ -38,10 +38,12 @@ from .base import (
     state_array,
 )
 
-__all__ = ["LPVDS", "attractor_offsets"]
+__all__ = ["LPVDS", "attractor_offsets", "GAIN_BOUND"]
 
 #: ``margin="auto"``: the smallest scaled margin (the earlier fixed default).
 MIN_SCALED_MARGIN = 0.05
+#: Default ``gain_bound``: ‖A_k‖₂ ≤ GAIN_BOUND · (max demo speed / max distance to x*).
+GAIN_BOUND = 5.0
 
 
 def attractor_offsets(A: np.ndarray, attractor: np.ndarray) -> np.ndarray:
@@ -58,14 +60,18 @@ class LPVDS(LinearMixtureDS):
         ``"qlf"`` (O1): A_kᵀ + A_k ≺ 0. ``"pqlf"`` (O3): P estimated from the data first,
         then A_kᵀP + P A_k ≺ 0 (one convex SDP). ``"pqlf-joint"`` (O2): P and A_k together by
         alternating convex steps from the O3 solution. In every case b_k = −A_k x*.
-    clustering : {"gmm", "pcgmm", "damm"} or object with ``fit(X, X_dot)``, default "gmm"
+    clustering : {"gmm", "pcgmm", "damm", "dpgmm"} or object with ``fit(X, X_dot)``, default "gmm"
         Step 1 (see :func:`stableds.mixture.fit_clustering`).
     n_components : int or {"bic", "aic"}, default "bic"
         For ``clustering="gmm"``: K, or the criterion that picks it in [1, k_max].
     k_max : int, default 10
+        The cap of the criterion's sweep (``"gmm"``); the sweep stops earlier when 3
+        consecutive K do not improve the criterion. On LASA shapes BIC reaches the cap (see
+        :func:`stableds.mixture.gmm.fit_gmm`).
     reg_covar : float, default 1e-6
-    n_init : int, default 2
-        EM restarts per K (``"gmm"``).
+    n_init : int, default 4
+        EM restarts of every K the sweep scores (``"gmm"``): with fewer, K depends on the
+        seed (benchmarks/k_spread.py).
     margin : float or "auto", default "auto"
         Stability margin ε in scaled units: the certified margin is ``margin_ = ε·s_v/s_x``
         in 1/time, with s_x, s_v the rms distance to the attractor and rms speed per axis.
@@ -74,6 +80,14 @@ class LPVDS(LinearMixtureDS):
         grid starts unconverged after 20000 steps). ``"auto"``: ε = max(``MIN_SCALED_MARGIN``,
         :func:`~stableds.ds.base.duration_margin` · s_x/s_v), i.e. a margin of at least
         0.3 / (longest demo duration), so that no direction crawls on data of any duration.
+    gain_bound : float or None, default GAIN_BOUND
+        c: every local system is bounded by ‖A_k‖₂ ≤ c · v_max/r_max, v_max the fastest
+        demonstrated speed and r_max the largest distance of a training point to the
+        attractor, so that within the data's extent no component predicts a speed above c
+        times the fastest demonstration (components fitted to few points otherwise extrapolate
+        off the data much faster than the demos). Raised if needed to keep ``margin``
+        feasible (see :mod:`stableds.optim.lpv`); the value imposed is
+        ``fit_info_["gain_bound_scaled"]`` (scaled units). ``None``: unbounded A_k.
     p_min_eig : float, default 0.1
         Smallest eigenvalue allowed for P (normalized to trace d).
     max_joint_iter : int, default 10
@@ -98,7 +112,8 @@ class LPVDS(LinearMixtureDS):
 
     def __init__(self, *, constraint: str = "pqlf", clustering: Any = "gmm",
                  n_components: int | str = "bic", k_max: int = 10, reg_covar: float = 1e-6,
-                 n_init: int = 2, margin: float | str = "auto", p_min_eig: float = 0.1,
+                 n_init: int = 4, margin: float | str = "auto",
+                 gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
@@ -107,6 +122,7 @@ class LPVDS(LinearMixtureDS):
         self.reg_covar = reg_covar
         self.n_init = n_init
         self.margin = margin
+        self.gain_bound = gain_bound
         self.p_min_eig = p_min_eig
         self.max_joint_iter = max_joint_iter
         self.random_state = random_state
@@ -118,6 +134,8 @@ class LPVDS(LinearMixtureDS):
             check_option(self.margin, "margin", ("auto",))
         else:
             check_positive_float(self.margin, "margin")
+        if self.gain_bound is not None:
+            check_positive_float(self.gain_bound, "gain_bound")
         check_positive_int(self.max_joint_iter, "max_joint_iter")
         n_unique = check_convergent_data(X, X_dot, attractor, demos)
         margin = self.margin
@@ -141,7 +159,8 @@ class LPVDS(LinearMixtureDS):
             raise DataError("clustering returned a covariance that is not positive definite; "
                             "increase reg_covar or use fewer components.") from None
         sol = learn_lpv_parameters(X - attractor, X_dot, gamma, constraint=self.constraint,
-                                   margin=margin, p_min_eig=self.p_min_eig,
+                                   margin=margin, gain_bound=self.gain_bound,
+                                   p_min_eig=self.p_min_eig,
                                    max_joint_iter=self.max_joint_iter)
         t2 = time.perf_counter()
         self.P_ = sol.P

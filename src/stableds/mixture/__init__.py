@@ -1,8 +1,8 @@
 """Mixture models used to build dynamical systems.
 
 ``fit_clustering`` is the one entry point LPV-DS uses: a name (``"gmm"``, ``"pcgmm"``,
-``"damm"``) or any object with ``fit(X, X_dot)`` that then exposes ``weights_``, ``means_``,
-``covariances_`` (and optionally ``labels_``).
+``"damm"``, ``"dpgmm"``) or any object with ``fit(X, X_dot)`` that then exposes
+``weights_``, ``means_``, ``covariances_`` (and optionally ``labels_``).
 """
 
 from __future__ import annotations
@@ -13,12 +13,14 @@ from typing import Any
 import numpy as np
 
 from .damm import DAMM
+from .dpgmm import DPGMM
 from .gmm import MixtureParams, fit_gmm
 from .pcgmm import PCGMM
 
-CLUSTERING_NAMES = ("gmm", "pcgmm", "damm")
+CLUSTERING_NAMES = ("gmm", "pcgmm", "damm", "dpgmm")
 
-__all__ = ["MixtureParams", "fit_gmm", "fit_clustering", "CLUSTERING_NAMES", "PCGMM", "DAMM"]
+__all__ = ["MixtureParams", "fit_gmm", "fit_clustering", "CLUSTERING_NAMES", "PCGMM", "DAMM",
+           "DPGMM"]
 
 
 _LOG = logging.getLogger("stableds.mixture")
@@ -35,6 +37,8 @@ def _log_sweep(name: str):
 
 
 def _clustering_object(name: str, random_state: Any) -> Any:
+    if name == "dpgmm":
+        return DPGMM(random_state=random_state)
     cls = PCGMM if name == "pcgmm" else DAMM
     return cls(random_state=random_state, callback=_log_sweep(name.upper()))
 
@@ -45,7 +49,9 @@ def fit_clustering(clustering: Any, X: np.ndarray, X_dot: np.ndarray, *,
 
     Parameters
     ----------
-    clustering : {"gmm", "pcgmm", "damm"} or object with ``fit(X, X_dot)``
+    clustering : {"gmm", "pcgmm", "damm", "dpgmm"} or object with ``fit(X, X_dot)``
+        EM + BIC (:func:`fit_gmm`), :class:`PCGMM`, :class:`DAMM`, or the position-only
+        Dirichlet-process baseline :class:`DPGMM`.
     X, X_dot : ndarray (N, d)
     gmm_options : passed to :func:`fit_gmm` for ``"gmm"``.
     """

@@ -51,17 +51,22 @@ class MixtureParams:
 
 def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: int = 1,
             reg_covar: float = 1e-6, n_init: int = 3, max_iter: int = 300, tol: float = 1e-3,
-            patience: int | None = 2, random_state: Any = 0) -> MixtureParams:
+            patience: int | None = 3, random_state: Any = 0) -> MixtureParams:
     """Fit a full-covariance GMM by EM, with a fixed K or K chosen by an information criterion.
 
     One EM (:func:`em_gmm`: k-means++ seeding and Lloyd steps, then EM in log space through
     Cholesky factors, covariances regularized) serves both cases. Restart ``r`` of K starts from
     a generator seeded by ``(random_state, K, r)`` alone, so a sweep that picks K returns
-    exactly the model that fitting that K directly returns. A fixed K runs restarts
-    ``0 … n_init − 1`` and keeps the one of highest likelihood. K selection ("bic" / "aic")
-    scores every K in ``[k_min, k_max]`` with its restart 0, stops once the criterion has risen
-    ``patience`` times in a row (it is in practice unimodal in K), and runs only the chosen K's
-    other restarts. ``scores`` holds the criterion of every K scored.
+    exactly the model that fitting that K directly returns. Every K (fixed, or tried by the
+    sweep) runs restarts ``0 … n_init − 1`` and keeps the one of highest likelihood: scoring
+    a K by one restart made the criterion's curve as noisy as EM's local optima, and K depended
+    on the seed (``builtin:spiral2d``: K from 2 to 7 over seeds 0–4 with one restart per K).
+    K selection ("bic" / "aic") scores K = k_min, k_min + 1, … and stops once ``patience``
+    consecutive K have not improved on the best score (the criterion's own stopping rule), or
+    at ``k_max``, the cap. On densely sampled trajectories (LASA) BIC keeps improving well past
+    10 components (consecutive samples are not independent, so the penalty is too weak): there
+    the cap decides K, and it is a documented setting of every caller (``k_max``).
+    ``scores`` holds the criterion of every K scored.
 
     Parameters
     ----------
@@ -70,16 +75,16 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     n_components : int or "bic" / "aic"
         A fixed K, or the criterion used to pick K in ``[k_min, k_max]``.
     k_max, k_min : int
-        Range of K tried by the criterion (capped at N / (D + 1)).
+        Range of K tried by the criterion (capped at N / (D + 1)); ``k_max`` is the cap.
     reg_covar : float
         Added to each covariance diagonal, relative to the data's variance scale.
     n_init : int
-        EM restarts of the returned K.
+        EM restarts of every K scored (the best by likelihood is kept).
     max_iter, tol : int, float
         EM stops when the mean log-likelihood per point changes by less than ``tol``.
     patience : int or None
-        Stop the sweep after this many consecutive K whose criterion is worse than the
-        previous K's; None scores every K.
+        Stop the sweep after this many consecutive K that do not improve on the best
+        criterion so far; None scores every K up to ``k_max``.
     random_state : None, int or numpy Generator
         Root seed of the restarts (a Generator gives one draw that becomes the root).
 
@@ -114,9 +119,14 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     reg = reg_covar * scale
     root = _seed_root(random_state)
 
-    def restart(k: int, r: int) -> EMResult:
-        return em_gmm(X, k, reg_covar=reg, max_iter=max_iter, tol=tol,
-                      rng=np.random.default_rng([root, k, r]))
+    def best_of_restarts(k: int) -> EMResult:
+        best = None
+        for r in range(n_init):
+            run = em_gmm(X, k, reg_covar=reg, max_iter=max_iter, tol=tol,
+                         rng=np.random.default_rng([root, k, r]))
+            if best is None or run.mean_log_likelihood > best.mean_log_likelihood:
+                best = run
+        return best
 
     from threadpoolctl import threadpool_limits
 
@@ -124,14 +134,9 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     with threadpool_limits(1):
         scores: dict = {}
         if criterion is None:
-            fit = restart(candidates[0], 0)
+            fit = best_of_restarts(candidates[0])
         else:
-            fit, scores = _sweep(X, candidates, criterion, patience,
-                                 lambda k: restart(k, 0))
-        for r in range(1, n_init):  # restart 0 of the chosen K is the screening run
-            other = restart(fit.n_components, r)
-            if other.mean_log_likelihood > fit.mean_log_likelihood:
-                fit = other
+            fit, scores = _sweep(X, candidates, criterion, patience, best_of_restarts)
         weights, means, cov = fit.weights, fit.means, regularize_covariances(fit.covariances, 0.0)
         labels = np.argmax(log_responsibilities(X, weights, means, cov), axis=1)
     if not fit.converged:
@@ -153,11 +158,12 @@ def _sweep(X: np.ndarray, candidates: list[int], criterion: str, patience: int |
            screen: Callable[[int], EMResult]) -> tuple[EMResult, dict]:
     """Score each K with its screening run; return the best run and every K's score.
 
-    The sweep stops once the criterion has risen ``patience`` times in a row.
+    The sweep stops once ``patience`` consecutive K have not improved on the best score so
+    far (the criterion's own stopping rule), or at the last candidate.
     """
     n, D = X.shape
     best, best_score, scores = None, np.inf, {}
-    prev, rises = np.inf, 0
+    stale = 0
     for k in candidates:
         fit = screen(k)
         n_params = k - 1 + k * D + k * D * (D + 1) // 2
@@ -165,10 +171,10 @@ def _sweep(X: np.ndarray, candidates: list[int], criterion: str, patience: int |
         score = float(-2.0 * fit.mean_log_likelihood * n + penalty)
         scores[k] = score
         if score < best_score:
-            best, best_score = fit, score
-        rises = rises + 1 if score > prev else 0
-        prev = score
-        if patience is not None and rises >= patience:
+            best, best_score, stale = fit, score, 0
+        else:
+            stale += 1
+        if patience is not None and stale >= patience:
             break
     return best, scores
 

@@ -29,6 +29,21 @@ s_v = rms‖ẋ_n‖/√d before solving; A is mapped back exactly by A = (s_v/s
 leaves P unchanged, so ε is given in the scaled units: the certified margin in the user's units is
 ``margin = ε · s_v / s_x`` (1/time), i.e. ε is relative to the data's characteristic rate.
 
+Gain bound. Components fitted to few points (or to points that all lie on a line) leave
+directions of A_k that the velocity error does not see; unconstrained, such a component can
+extrapolate off the data far faster than any demonstration moved (on LASA Multi_Models_4 with
+DAMM clustering, ‖A_k‖₂ reached 165 times the data's rate, predicting speeds 27× the demos').
+With ``gain_bound`` = c the A-step adds the convex constraint (an LMI, via cvxpy's σ_max)
+
+    ‖A_k‖₂ ≤ c · v_max / r_max,   v_max = max_n ‖ẋ_n‖,  r_max = max_n ‖x_n − x*‖,
+
+i.e. within the data's extent no local system predicts a speed above c times the fastest
+demonstrated one (‖A_k e‖ ≤ ‖A_k‖₂ ‖e‖). It is imposed on the scaled matrices (the ratio is
+the same in both units). The bound is raised, if needed, to m / λ_min(P) (scaled units), a
+value at which A_k = −(m/2 + …)P⁻¹ is feasible, so the margin constraint always stays
+feasible (reported as ``details["gain_bound_scaled"]``); the peer lpvDS stack bounds ‖A_k‖_F ≤ 5
+in its SDP instead (a Frobenius bound in its own units). ``None`` leaves A_k unbounded.
+
 Solver tolerance. The LMIs are imposed with the margin ε + slack (slack > solver tolerance);
 the solution is then certified with numpy and, if it still violates A_kᵀP + PA_k ⪯ −margin·I,
 repaired by :func:`repair_lmi` (an exact eigenvalue shift) and certified again.
@@ -58,6 +73,8 @@ __all__ = [
     "lpv_mse",
     "mse_reduction",
     "estimate_lyapunov_matrix",
+    "data_gain_rate",
+    "feasible_gain_bound",
     "fit_lpv_matrices",
     "fit_lpv_joint",
     "repair_lmi",
@@ -289,24 +306,41 @@ def estimate_lyapunov_matrix(E: Any, X_dot: Any, *, min_eig: float = 0.1,
     return symmetrize(P_val)
 
 
-def _a_step_problem(objective: MSEObjective, m: float) -> tuple[Any, list[Any], Any]:
-    """min ‖R W − C‖² s.t. A_kᵀP + P A_k ⪯ −m I, with P a cvxpy Parameter."""
+def feasible_gain_bound(gain_bound: float, P: np.ndarray, margin: float) -> float:
+    """The gain bound actually imposed: max(gain_bound, margin / λ_min(P)).
+
+    A_k = −c P⁻¹ gives A_kᵀP + P A_k = −2c I and ‖A_k‖₂ = c / λ_min(P), so with c = margin/2
+    every bound ≥ margin / (2 λ_min(P)) leaves the margin LMI feasible; twice that is used so
+    that the feasible set has an interior.
+    """
+    return max(float(gain_bound), float(margin) / float(np.linalg.eigvalsh(P)[0]))
+
+
+def _a_step_problem(objective: MSEObjective, m: float, bounded: bool
+                    ) -> tuple[Any, list[Any], Any, Any]:
+    """min ‖R W − C‖² s.t. A_kᵀP + P A_k ⪯ −m I (and ‖A_k‖₂ ≤ g when ``bounded``), with P and
+    g cvxpy Parameters."""
     import cvxpy as cp
 
     K, d = objective.n_components, objective.n_dims
     P = cp.Parameter((d, d), symmetric=True)
+    g = cp.Parameter(nonneg=True)
     A = [cp.Variable((d, d)) for _ in range(K)]
     W = cp.vstack([a.T for a in A])
     eye = np.eye(d)
     cons = [a.T @ P + P @ a << -m * eye for a in A]
+    if bounded:
+        cons += [cp.sigma_max(a) <= g for a in A]
     problem = cp.Problem(cp.Minimize(cp.sum_squares(objective.R @ W - objective.C)
                                      / objective.n_samples), cons)
-    return problem, A, P
+    return problem, A, P, g
 
 
 def fit_lpv_matrices(objective: MSEObjective, P: Any, *, margin: float,
+                     gain_bound: float | None = None,
                      _cache: list | None = None) -> tuple[np.ndarray, _Solve]:
-    """Minimize J(A) subject to A_kᵀP + P A_k ⪯ −margin·I for a fixed P (O1 with P = I, O3).
+    """Minimize J(A) subject to A_kᵀP + P A_k ⪯ −margin·I for a fixed P (O1 with P = I, O3),
+    and ‖A_k‖₂ ≤ :func:`feasible_gain_bound` (``gain_bound``, P, margin) when a bound is given.
 
     Parameters
     ----------
@@ -316,6 +350,9 @@ def fit_lpv_matrices(objective: MSEObjective, P: Any, *, margin: float,
         problem is infeasible and a SolverError says so).
     margin : float
         m ≥ 0 in the units of ``objective``.
+    gain_bound : float, optional
+        Bound on every ‖A_k‖₂ in the units of ``objective`` (raised to keep the margin LMI
+        feasible, see :func:`feasible_gain_bound`); ``None``: unbounded.
 
     Returns
     -------
@@ -329,12 +366,13 @@ def fit_lpv_matrices(objective: MSEObjective, P: Any, *, margin: float,
     """
     P = symmetrize(as_float_array(P, "P", ndim=2))
     if _cache:
-        problem, A, P_par = _cache
+        problem, A, P_par, g_par = _cache
     else:
-        problem, A, P_par = _a_step_problem(objective, margin)
+        problem, A, P_par, g_par = _a_step_problem(objective, margin, gain_bound is not None)
         if _cache is not None:
-            _cache.extend([problem, A, P_par])
+            _cache.extend([problem, A, P_par, g_par])
     P_par.value = P
+    g_par.value = 0.0 if gain_bound is None else feasible_gain_bound(gain_bound, P, margin)
     status, solver = _solve(problem, "LPV-DS SDP for the A_k")
     values = [a.value for a in A]
     _check_values(values, "LPV-DS SDP for the A_k", status, solver)
@@ -378,13 +416,15 @@ def _joint_p_step(objective: MSEObjective, W: np.ndarray, m: float, delta: float
 
 
 def fit_lpv_joint(objective: MSEObjective, P0: np.ndarray, A0: np.ndarray, *, margin: float,
-                  min_eig: float = 0.1, max_iter: int = 10, tol: float = 1e-3
-                  ) -> tuple[np.ndarray, np.ndarray, list[float]]:
+                  gain_bound: float | None = None, min_eig: float = 0.1, max_iter: int = 10,
+                  tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """O2: estimate P and A_k together by alternating convex steps from the O3 pair (P0, A0).
 
     Each round solves the convex joint step :func:`_joint_p_step` (weighted by the previous
     P⁻¹) for a new P, then the exact A-step :func:`fit_lpv_matrices` with that P (true
-    velocity error, LMIs with margin ``margin``), repaired by :func:`repair_lmi`. Rounds stop
+    velocity error, LMIs with margin ``margin``, ‖A_k‖₂ bounded by ``gain_bound``), repaired
+    by :func:`repair_lmi`. The P-step itself does not bound A (‖P⁻¹Y_k‖ is not convex in
+    (P, Y)); every returned A comes from the bounded A-step (or is A0). Rounds stop
     when the velocity error improves by less than ``tol`` (relative) or after ``max_iter``
     rounds, or at a solver status other than optimal. The best pair is returned, so the
     result is never worse than (P0, A0).
@@ -405,7 +445,8 @@ def fit_lpv_joint(objective: MSEObjective, P0: np.ndarray, A0: np.ndarray, *, ma
         W = symmetrize(cho_solve(cho_factor(P_prev), np.eye(len(P_prev))))
         try:
             P, p_solve = _joint_p_step(objective, W, margin, min_eig)
-            A, a_solve = fit_lpv_matrices(objective, P, margin=margin, _cache=cache)
+            A, a_solve = fit_lpv_matrices(objective, P, margin=margin, gain_bound=gain_bound,
+                                          _cache=cache)
         except SolverError:
             break  # keep the best pair so far; O2 is a refinement of O3
         # Only optimal steps are used (an inaccurate one ends the refinement).
@@ -504,8 +545,15 @@ def data_scales(E: np.ndarray, V: np.ndarray) -> tuple[float, float]:
     return s_x, s_v
 
 
+def data_gain_rate(E: np.ndarray, V: np.ndarray) -> float:
+    """The data's rate v_max / r_max: the fastest demonstrated speed over the largest distance
+    to the attractor (1/time); ``gain_bound`` is in multiples of it."""
+    return float(np.linalg.norm(V, axis=1).max() / np.linalg.norm(E, axis=1).max())
+
+
 def learn_lpv_parameters(E: Any, X_dot: Any, gamma: Any, *, constraint: str = "pqlf",
-                         margin: float = 0.05, p_min_eig: float = 0.1,
+                         margin: float = 0.05, gain_bound: float | None = None,
+                         p_min_eig: float = 0.1,
                          descent_weight: float = 0.1, reg: float = 1e-9,
                          max_joint_iter: int = 10, joint_tol: float = 1e-3) -> LPVSolution:
     """Step 2 of LPV-DS: P (for P-QLF) and the certified A_k minimizing the velocity error.
@@ -521,6 +569,9 @@ def learn_lpv_parameters(E: Any, X_dot: Any, gamma: Any, *, constraint: str = "p
     margin : float
         ε > 0, stability margin in scaled units (see the module docstring); the certified
         margin returned (``LPVSolution.margin``) is ε·s_v/s_x in 1/time.
+    gain_bound : float, optional
+        c > 0: ‖A_k‖₂ ≤ c · v_max/r_max (:func:`data_gain_rate`; raised if needed to keep the
+        margin feasible, see the module docstring). ``None``: unbounded.
     p_min_eig, descent_weight : float
         See :func:`estimate_lyapunov_matrix`.
     reg : float
@@ -542,6 +593,8 @@ def learn_lpv_parameters(E: Any, X_dot: Any, gamma: Any, *, constraint: str = "p
     """
     check_option(constraint, "constraint", LPV_CONSTRAINTS)
     eps = check_positive_float(margin, "margin")
+    if gain_bound is not None:
+        gain_bound = check_positive_float(gain_bound, "gain_bound")
     E = as_float_array(E, "E", ndim=2)
     V = as_float_array(X_dot, "X_dot", ndim=2)
     gamma = as_float_array(gamma, "gamma", ndim=2)
@@ -557,6 +610,7 @@ def learn_lpv_parameters(E: Any, X_dot: Any, gamma: Any, *, constraint: str = "p
     rate = s_v / s_x
     margin = eps * rate  # certified margin in the user's units (1/time)
     m = eps + SLACK  # imposed margin, scaled units
+    g = None if gain_bound is None else gain_bound * data_gain_rate(Es, Vs)
     objective = mse_reduction(Es, Vs, gamma, reg=reg)
     details: dict[str, Any] = {"position_scale": s_x, "velocity_scale": s_v, "margin_scaled": eps,
                                "imposed_margin_scaled": m}
@@ -564,13 +618,16 @@ def learn_lpv_parameters(E: Any, X_dot: Any, gamma: Any, *, constraint: str = "p
         P = np.eye(d)
     else:
         P = estimate_lyapunov_matrix(Es, Vs, min_eig=p_min_eig, descent_weight=descent_weight)
-    A_s, solve = fit_lpv_matrices(objective, P, margin=m)
+    A_s, solve = fit_lpv_matrices(objective, P, margin=m, gain_bound=g)
     if constraint == "pqlf-joint":
         if solve.status == "optimal":
             A_s = repair_lmi(A_s, P, m)  # the P-step needs A strictly feasible at margin m
-        A_s, P, hist = fit_lpv_joint(objective, P, A_s, margin=m, min_eig=p_min_eig,
-                                     max_iter=max_joint_iter, tol=joint_tol)
+        A_s, P, hist = fit_lpv_joint(objective, P, A_s, margin=m, gain_bound=g,
+                                     min_eig=p_min_eig, max_iter=max_joint_iter, tol=joint_tol)
         details["joint_history"] = [h / objective.n_samples for h in hist]
+    if g is not None:
+        details["gain_bound_scaled"] = feasible_gain_bound(g, P, m)
+    details["max_gain_scaled"] = float(np.linalg.norm(A_s, 2, axis=(1, 2)).max())
     A = A_s * rate
     b = np.zeros(A.shape[:2])  # b_k = -A_k x* is zero in the attractor frame
     cert = certify_linear_mixture(A, b, np.zeros(d), P=P, margin=margin)
