@@ -31,9 +31,9 @@ leaves P unchanged, so ε is given in the scaled units: the certified margin in 
 
 Gain bound. Components fitted to few points (or to points that all lie on a line) leave
 directions of A_k that the velocity error does not see; unconstrained, such a component can
-extrapolate off the data far faster than any demonstration moved (on LASA Multi_Models_4 with
-DAMM clustering, ‖A_k‖₂ reached 165 times the data's rate, predicting speeds 27× the demos').
-With ``gain_bound`` = c the A-step adds the convex constraint (an LMI, via cvxpy's σ_max)
+extrapolate off the data far faster than any demonstration moved (measured in
+benchmarks/README.md, "Mixtures (issue 16)"). With ``gain_bound`` = c the A-step adds the
+convex constraint (an LMI, via cvxpy's σ_max)
 
     ‖A_k‖₂ ≤ c · v_max / r_max,   v_max = max_n ‖ẋ_n‖,  r_max = max_n ‖x_n − x*‖,
 
