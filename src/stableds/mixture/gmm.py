@@ -60,7 +60,7 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     exactly the model that fitting that K directly returns. Every K (fixed, or tried by the
     sweep) runs restarts ``0 … n_init − 1`` and keeps the one of highest likelihood: scoring
     a K by one restart made the criterion's curve as noisy as EM's local optima, and K depended
-    on the seed (``builtin:spiral2d``: K from 2 to 7 over seeds 0–4 with one restart per K).
+    on the seed (benchmarks/k_spread.py).
     K selection ("bic" / "aic") scores K = k_min, k_min + 1, … and stops once ``patience``
     consecutive K have not improved on the best score (the criterion's own stopping rule), or
     at ``k_max``, the cap. On densely sampled trajectories (LASA) BIC keeps improving well past
