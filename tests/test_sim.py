@@ -280,7 +280,7 @@ def thesis_model(rtb):
     demos = load_builtin("thesis3d")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = LPVDS(constraint="qlf", n_components=4).fit(subsample(demos, 4))
+        model = LPVDS(constraint="qlf", n_components=4, n_init=2).fit(subsample(demos, 4))
     assert model.stability_certificate().holds
     return model, demos
 
