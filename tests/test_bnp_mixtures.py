@@ -20,7 +20,15 @@ from stableds.mixture._niw import (
 )
 from stableds.mixture.consistency import direction_spread
 from stableds.mixture.damm import geodesic_sq, mean_directions
-from stableds.mixture.pcgmm import pc_similarity_log
+from stableds.mixture.pcgmm import (
+    _components,
+    _SmallNIW,
+    _Tables,
+    default_length_scale,
+    link_conditional,
+    link_log_prior,
+    pc_similarity,
+)
 
 
 def _segments(n: int = 120, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,13 +130,17 @@ def test_direction_spread_errors():
 def test_similarity_and_geodesic():
     X = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
     V = np.array([[1.0, 0.0], [0.5, np.sqrt(0.75)], [0.0, 0.0]])
-    logd = pc_similarity_log(X, V, length_scale=1.0)
-    # (1 + cos 60°) · exp(−1/2) and a zero-velocity pair with directionality 1.
-    assert logd[0, 1] == pytest.approx(np.log(1.5) - 0.5)
-    assert logd[0, 2] == pytest.approx(0.0)
-    assert np.isneginf(logd[0, 0])
-    for v in ([-1.0, 0.0], [0.0, 1.0]):  # gated: 90° or more apart never link directly
-        assert np.isneginf(pc_similarity_log(X[:2], np.array([[1.0, 0.0], v]), 1.0)[0, 1])
+    S = pc_similarity(X, V, 1.0)
+    # The authors' kernel: (1 + cos 60°) · exp(−l ‖x_i − x_j‖); a zero-velocity pair has
+    # directionality 1 (their cos = NaN → 0 rule), the diagonal is Δ_ii = 2 for a moving point.
+    assert S[0, 1] == pytest.approx(1.5 * np.exp(-1.0))
+    assert S[0, 2] == pytest.approx(1.0) and S[2, 2] == pytest.approx(1.0)
+    assert S[0, 0] == pytest.approx(2.0)
+    # Opposite flows are nearly, not exactly, excluded; the optional 90° gate excludes them.
+    assert pc_similarity(X[:2], np.array([[1.0, 0.0], [-1.0, 0.0]]), 1.0)[0, 1] == 0.0
+    assert pc_similarity(X[:2], np.array([[1.0, 0.0], [0.0, 1.0]]), 1.0)[0, 1] > 0.3
+    assert pc_similarity(X[:2], np.array([[1.0, 0.0], [0.0, 1.0]]), 1.0,
+                         direction_gate=True)[0, 1] == 0.0
     U = np.array([[1.0, 0.0], [0.0, 1.0]])
     np.testing.assert_allclose(geodesic_sq(U, np.array([[1.0, 0.0]]))[:, 0], [0, np.pi ** 2 / 4])
     M, R = mean_directions(U, np.ones(2), np.array([0, 0]), 1)
@@ -136,10 +148,10 @@ def test_similarity_and_geodesic():
 
 
 # ------------------------------------------------------------------------ estimators
-@pytest.mark.parametrize("cls", [PCGMM, DAMM])
-def test_recovers_segments_and_separates_opposite_flows(cls):
+@pytest.mark.parametrize("cls,kw", [(PCGMM, {"direction_gate": True}), (DAMM, {})])
+def test_recovers_segments_and_separates_opposite_flows(cls, kw):
     X, V, truth = _segments()
-    model = cls(random_state=0).fit(X, V)
+    model = cls(random_state=0, **kw).fit(X, V)
     assert model.n_components_ == 3
     assert _purity(model.labels_, truth) > 0.97
     assert model.direction_spread_ < 0.01
@@ -149,6 +161,118 @@ def test_recovers_segments_and_separates_opposite_flows(cls):
     # A position-only clustering cannot separate the overlapping opposite flows.
     gmm = fit_clustering("gmm", X, V, random_state=0)
     assert direction_spread(V, gmm.labels) > 0.2
+
+
+def test_pcgmm_as_published_merges_exactly_overlapping_opposite_flows():
+    # Without the gate one cross link (prior Δ ≈ 1 + cos 180° ≈ 0, but > 0) merges two tables,
+    # and pooling two identical position distributions gains more than that link costs: the
+    # published model keeps C apart but puts A and B together (documented in pcgmm.py).
+    X, V, truth = _segments()
+    model = PCGMM(random_state=0).fit(X, V)
+    assert model.n_components_ == 2
+    groups = sorted(tuple(np.bincount(truth[model.labels_ == k], minlength=3) > 0)
+                    for k in range(2))
+    assert groups == [(False, False, True), (True, True, False)]
+
+
+def _two_flows(n: int = 150, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A hairpin: a lane moving +x and, 0.6 above it, a lane moving back along −x."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0.0, 5.0, (2, n))
+    A = np.c_[t[0], rng.normal(0, 0.1, n)]
+    B = np.c_[t[1], 0.6 + rng.normal(0, 0.1, n)]
+    V = np.vstack([np.tile([1.0, 0.0], (n, 1)), np.tile([-1.0, 0.0], (n, 1))])
+    return np.vstack([A, B]), V + rng.normal(0, 0.05, V.shape), np.repeat([0, 1], n)
+
+
+def test_pcgmm_separates_two_flows():
+    X, V, truth = _two_flows()
+    model = PCGMM(random_state=0).fit(X, V)
+    # Long uniform segments take several Gaussians each, but no component mixes the flows.
+    assert model.n_components_ >= 2
+    assert _purity(model.labels_, truth) > 0.98
+
+
+def test_small_niw_matches_log_marginal():
+    rng = np.random.default_rng(0)
+    for d in (1, 2, 3, 4):
+        X = rng.normal(size=(40, d))
+        prior = default_niw_prior(X, kappa0=1.0, nu0=d + 0.5)
+        labels = rng.integers(0, 5, 40)
+        cnt, s1, s2 = sufficient_statistics(X, labels, 5)
+        np.testing.assert_allclose(_SmallNIW(prior, 80)(cnt, s1, s2),
+                                   niw_log_marginal(cnt, s1, s2, prior), rtol=1e-10)
+
+
+def _check_tables(tab: _Tables, X: np.ndarray) -> None:
+    """Tables = weakly connected components of the links; cached statistics consistent."""
+    comp = _components(tab.links)
+    # Same partition: each table slot maps to exactly one component and vice versa.
+    pairs = set(zip(tab.table.tolist(), comp.tolist(), strict=True))
+    assert len(pairs) == len(set(comp.tolist())) == len(set(tab.table.tolist()))
+    n = len(X)
+    assert tab.active.sum() == len(pairs)
+    cnt, s1, s2 = sufficient_statistics(X, tab.table, n)
+    np.testing.assert_allclose(tab.cnt, cnt)
+    np.testing.assert_allclose(tab.s1, s1, atol=1e-9)
+    np.testing.assert_allclose(tab.s2, s2, atol=1e-9)
+    act = tab.active
+    np.testing.assert_allclose(tab.lml[act], niw_log_marginal(cnt[act], s1[act], s2[act],
+                                                              tab.prior), rtol=1e-9)
+    assert np.all(tab.lml[~act] == 0.0)
+    np.testing.assert_array_equal(tab.indeg, np.bincount(tab.links, minlength=n)
+                                  - (tab.links == np.arange(n)))
+
+
+def test_pcgmm_tables_follow_links_through_moves():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(25, 2))
+    prior = default_niw_prior(X, kappa0=1.0)
+    tab = _Tables(X, prior, rng.integers(0, 25, 25))
+    _check_tables(tab, X)
+    for _ in range(300):
+        i = int(rng.integers(25))
+        tab.unlink(i)
+        _check_tables(tab, X)
+        tab.link(i, int(rng.integers(25)))
+        _check_tables(tab, X)
+
+
+def _joint(X, W, alpha, prior, links):
+    comp = _components(links)
+    cnt, s1, s2 = sufficient_statistics(X, comp, int(comp.max()) + 1)
+    return link_log_prior(W, alpha, links) + niw_log_marginal(cnt, s1, s2, prior).sum()
+
+
+def test_pcgmm_gibbs_conditional_matches_brute_force():
+    rng = np.random.default_rng(2)
+    X, V = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
+    W = pc_similarity(X, V, 0.7)
+    alpha = 2.0
+    Wa = W + alpha * np.eye(6)
+    prior = default_niw_prior(X, kappa0=1.0)
+    links = np.array([1, 2, 0, 3, 3, 4])
+    for i in range(6):
+        tab = _Tables(X, prior, links)
+        tab.unlink(i)
+        p = link_conditional(tab, Wa, i)
+        brute = []
+        for j in range(6):
+            c = tab.links.copy()
+            c[i] = j
+            brute.append(_joint(X, W, alpha, prior, c))
+        brute = np.exp(np.array(brute) - max(brute))
+        np.testing.assert_allclose(p / p.sum(), brute / brute.sum(), rtol=1e-8)
+
+
+def test_default_length_scale_rule():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(300, 2))
+    l = default_length_scale(X)
+    # l = sensitivity / (2 · mode of the pairwise distances): scale-equivariant, linear in it.
+    assert default_length_scale(3.0 * X) == pytest.approx(l / 3.0, rel=1e-6)
+    assert default_length_scale(X, 4.0) == pytest.approx(2.0 * l)
+    assert PCGMM(n_iter=1).fit(X, rng.normal(size=X.shape)).length_scale_ == pytest.approx(l)
 
 
 @pytest.mark.parametrize("cls", [PCGMM, DAMM])
@@ -182,7 +306,7 @@ def test_damm_3d_and_pcgmm_subsampling():
     damm = DAMM(random_state=0).fit(X3, V3)
     assert damm.n_components_ == 2 and damm.directions_.shape == (2, 3)
     X, V, truth = _segments(n=100, seed=1)
-    pc = PCGMM(random_state=0, max_points=150).fit(X, V)
+    pc = PCGMM(random_state=0, subsample=3).fit(X, V)
     assert pc.labels_.shape == (300,)
     assert 2 <= pc.n_components_ <= 6
 

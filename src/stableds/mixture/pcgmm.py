@@ -1,31 +1,39 @@
 """Physically-consistent Bayesian non-parametric GMM (Figueroa & Billard, CoRL 2018).
 
-Model. Each point ("customer") i links to a point c_i with the distance-dependent CRP prior
-of Blei & Frazier (2011)::
+Figueroa & Billard (2018), "A Physically-Consistent Bayesian Non-Parametric Mixture Model for
+Dynamical System Learning". Each point ("customer") i links to a point c_i with the
+distance-dependent CRP prior of Blei & Frazier (2011)::
 
-    p(c_i = j) ∝ Δ_ij  (j ≠ i),      p(c_i = i) ∝ α,
-    Δ_ij = (1 + cos∠(ẋ_i, ẋ_j)) · exp(−l ‖x_i − x_j‖²)         (directionality × locality)
+    p(c_i = j) ∝ Δ_ij  (j ≠ i),      p(c_i = i) ∝ α + Δ_ii,
+    Δ_ij = (1 + cos∠(ẋ_i, ẋ_j)) · exp(−l ‖x_i − x_j‖)          (directionality × locality)
 
-The connected components of the link graph are the tables (mixture components); the positions
-of each table are Gaussian with a Normal-inverse-Wishart prior, integrated out. A collapsed
-Gibbs sweep resamples every link given the others: removing c_i may split i's table in two,
-and relinking i to a point j of another table merges them, so
+(the self weight α + Δ_ii is the authors' S + αI). The connected components of the link graph
+are the tables (mixture components); the positions of each table are Gaussian with a
+Normal-inverse-Wishart prior, integrated out. A collapsed Gibbs sweep resamples every link
+given the others: removing c_i may split i's table in two, and relinking i to a point j of
+another table merges them, so
 
     p(c_i = j | rest) ∝ Δ_ij · exp(L(A ∪ B) − L(A) − L(B))  if j's table B ≠ i's table A,
-                        Δ_ij                               otherwise,
+                        Δ_ij (or α + Δ_ii for j = i)         otherwise,
 
-where L is the NIW log marginal likelihood computed from cached sufficient statistics.
-Points whose velocity is zero have no direction; their directionality factor is 1 (neutral),
-so they link by locality only.
+where L is the NIW log marginal likelihood computed from cached sufficient statistics. A pair
+with a zero-velocity point has cos = 0 (directionality 1), as in the authors' code.
 
-Deviation from the plain formula: Δ_ij is set to 0 when the two velocities are more than 90°
-apart (cos ≤ 0). With (1 + cos) alone, two flows that overlap in position but move in opposite
-directions still have Δ ≈ 10⁻³ between them, and the NIW likelihood gain of pooling identical
-position distributions (≈ the Occam factor of one Gaussian) outweighs that prior, so they end
-up in one table; the gate keeps them apart, which is the point of physical consistency.
+Settings as published (the authors' phys-gmm and ds-opt code): α = 2; NIW with μ0 = data mean,
+κ0 = 1, ν0 = d, Ψ0 = diag of the data covariance; l from the mode of the pairwise distances
+(:func:`default_length_scale`, sensitivity 2); 20 sweeps; the returned partition is the
+visited state of highest joint probability; singleton tables dissolved. The authors' LPV-DS
+demo fits on every 2nd point when there are more than 500 (``subsample="auto"``). The chain
+starts from a draw of the prior instead of the authors' all-singletons state (a valid start
+with far fewer tables, hence faster sweeps). No table-split move is added: the link moves
+already split and merge whole subtrees.
 
-The returned mixture is the visited link state of highest joint probability; its components
-have the NIW posterior-mean covariances (regularized, SPD).
+Known property of the published model: two flows that overlap in position but run in opposite
+directions are merged, because a single cross link (Δ ≈ 1 + cos 180° ≈ 0 but > 0) joins two
+tables while pooling two identical position distributions gains more than that link costs;
+``direction_gate=True`` (not in the paper) sets Δ_ij = 0 beyond 90° and keeps them apart.
+
+The returned mixture's components have the NIW posterior-mean covariances (regularized, SPD).
 """
 
 from __future__ import annotations
@@ -34,92 +42,158 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy.special import gammaln
 
 from .._validation import check_positive_float, check_positive_int
 from ..math.gaussian import log_responsibilities
 from ._bnp import BayesianMixture
 from ._niw import (
+    LOG_PI,
     NIWPrior,
-    niw_log_marginal,
     niw_posterior_covariance,
     sufficient_statistics,
 )
 from .consistency import unit_directions
 
-__all__ = ["PCGMM", "pc_similarity_log", "default_length_scale"]
+__all__ = ["PCGMM", "pc_similarity", "default_length_scale"]
 
 
-def default_length_scale(X: np.ndarray, fraction: float = 0.1) -> float:
-    """Length scale h = ``fraction`` × the diagonal of the data's bounding box (l = 1/(2h²))."""
-    extent = float(np.linalg.norm(X.max(axis=0) - X.min(axis=0)))
-    return fraction * extent if extent > 0 else 1.0
+def default_length_scale(X: np.ndarray, sensitivity: float = 2.0) -> float:
+    """The authors' rule for the locality rate l of exp(−l ‖x_i − x_j‖).
+
+    With D the histogram mode of the pairwise Euclidean distances (left edge of the fullest
+    bin, bins from 0; the mean distance when that edge is 0), σ = √(D / ``sensitivity``) and
+    l = 1/(2σ²) = ``sensitivity`` / (2D) (Figueroa & Billard 2018; ``l_sensitivity = 2`` in the
+    authors' phys-gmm code). Over at most 10 000 points, like theirs.
+
+    Parameters
+    ----------
+    X : ndarray (N, d)
+    sensitivity : float
+        Larger → shorter range (the authors suggest larger values for messy, nearly
+        self-intersecting trajectories).
+    """
+    from scipy.spatial.distance import pdist
+
+    D = pdist(X[:10000])
+    if D.size == 0 or D.max() <= 0:
+        return 1.0
+    # Bins start at 0 (MATLAB's rounded edges do for such data), so a mode in the first bin
+    # reads as 0 and falls back to the mean, as in the authors' code.
+    counts, edges = np.histogram(D, bins="auto", range=(0.0, float(D.max())))
+    mode = float(edges[int(np.argmax(counts))])
+    if mode <= 0:
+        mode = float(D.mean())
+    return sensitivity / (2.0 * mode)
 
 
-def pc_similarity_log(X: np.ndarray, X_dot: np.ndarray, length_scale: float) -> np.ndarray:
-    """log Δ_ij (N, N) with l = 1/(2 h²); the diagonal is −inf (self-links are weighted by α).
+def pc_similarity(X: np.ndarray, X_dot: np.ndarray, length_rate: float, *,
+                  direction_gate: bool = False) -> np.ndarray:
+    """Δ_ij = (1 + cos∠(ẋ_i, ẋ_j)) · exp(−l ‖x_i − x_j‖), shape (N, N), diagonal included.
 
-    Pairs more than 90° apart (cos ≤ 0) get −inf; pairs involving a zero-velocity point use a
-    directionality factor of 1.
+    A pair involving a zero-velocity point has cos = 0 (the authors' NaN rule), so its
+    directionality factor is 1. ``direction_gate``: pairs more than 90° apart get Δ = 0.
     """
     U, moving = unit_directions(X_dot)
-    cos = U @ U.T
-    both = moving[:, None] & moving[None, :]
-    # Directionality gate: points more than 90° apart never link directly (see module doc).
-    direc = np.where(both, np.where(cos > 0.0, 1.0 + np.clip(cos, -1.0, 1.0), 0.0), 1.0)
-    sq = np.sum(X * X, axis=1)
-    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * X @ X.T, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(direc) - d2 / (2.0 * length_scale ** 2)
-    np.fill_diagonal(out, -np.inf)
-    return out
+    cos = np.clip(U @ U.T, -1.0, 1.0)
+    cos[~(moving[:, None] & moving[None, :])] = 0.0
+    direc = 1.0 + cos
+    if direction_gate:
+        direc[cos <= 0.0] = 0.0
+    from scipy.spatial.distance import cdist
+
+    return direc * np.exp(-length_rate * cdist(X, X))
+
+
+class _SmallNIW:
+    """NIW log marginal for integer counts 0..N with the count-only terms tabulated.
+
+    Equal to :func:`~stableds.mixture._niw.niw_log_marginal` (tested); ``log|Ψ_n|`` is written
+    out for d ≤ 3 so that one call on a few tables costs a handful of numpy operations.
+    """
+
+    def __init__(self, prior: NIWPrior, n_max: int) -> None:
+        d = prior.dim
+        n = np.arange(n_max + 1, dtype=float)
+        vn = prior.nu0 + n
+        self.half_vn = 0.5 * vn
+        self.kn = prior.kappa0 + n
+        lgam = np.sum(gammaln(0.5 * vn[:, None] - prior.half_j), axis=1)
+        self.base = (-0.5 * n * d * LOG_PI + lgam - 0.5 * d * np.log(self.kn) + prior.log_const)
+        self.b0 = prior.kappa0 * prior.mu0
+        self.psi_plus = prior.psi_plus
+        self.d = d
+
+    def __call__(self, cnt: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        c = cnt.astype(np.intp)
+        b = self.b0 + s1
+        M = self.psi_plus + s2 - (b[:, :, None] * b[:, None, :]) / self.kn[c][:, None, None]
+        if self.d == 1:
+            det = M[:, 0, 0]
+        elif self.d == 2:
+            det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+        elif self.d == 3:
+            det = (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
+                   - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
+                   + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0]))
+        else:
+            return self.base[c] - self.half_vn[c] * np.linalg.slogdet(M)[1]
+        return self.base[c] - self.half_vn[c] * np.log(det)
 
 
 class _Tables:
-    """Tables of a dd-CRP link state with cached NIW statistics and log marginals."""
+    """Tables of a dd-CRP link state with cached NIW statistics and log marginals.
+
+    ``table[i]`` is i's table slot; slot t holds n_t, Σx, Σxxᵀ and L(t) (all 0 for a free
+    slot, so that a merge gain with a free slot is 0). Slots are reused lowest first, so the
+    ``top`` used slots stay few. ``indeg`` counts the customers linking to each customer, so
+    that unlinking a customer nobody links to needs no connectivity search.
+    """
 
     def __init__(self, X: np.ndarray, prior: NIWPrior, links: np.ndarray) -> None:
         self.X, self.prior = X, prior
         n, d = X.shape
+        self.L = _SmallNIW(prior, 2 * n)  # merged counts of A with itself
         self.outer = X[:, :, None] * X[:, None, :]
-        self.links = links
+        self.links = links.copy()
+        self.indeg = np.bincount(self.links, minlength=n) - (self.links == np.arange(n))
+        self.table = _components(self.links)
+        K = int(self.table.max()) + 1
         self.cnt = np.zeros(n)
         self.s1 = np.zeros((n, d))
         self.s2 = np.zeros((n, d, d))
         self.lml = np.zeros(n)
         self.active = np.zeros(n, dtype=bool)
-        self.table = _components(links)
-        for t in np.unique(self.table):
-            self._set(t, self.table == t)
-        self.depth = max(1, int(np.ceil(np.log2(n))) + 1)
-
-    def _set(self, t: int, members: np.ndarray) -> None:
-        self.cnt[t] = members.sum()
-        self.s1[t] = self.X[members].sum(axis=0)
-        self.s2[t] = self.outer[members].sum(axis=0)
-        self.lml[t] = niw_log_marginal(self.cnt[t:t + 1], self.s1[t:t + 1], self.s2[t:t + 1],
-                                       self.prior)[0]
-        self.active[t] = True
-
-    def _refresh(self, t: int) -> None:
-        self.lml[t] = niw_log_marginal(self.cnt[t:t + 1], self.s1[t:t + 1], self.s2[t:t + 1],
-                                       self.prior)[0]
+        cnt, s1, s2 = sufficient_statistics(X, self.table, K)
+        self.cnt[:K], self.s1[:K], self.s2[:K] = cnt, s1, s2
+        self.lml[:K] = self.L(cnt, s1, s2)
+        self.active[:K] = True
+        self.top = K
 
     def unlink(self, i: int) -> None:
         """Set c_i = i, splitting i's table when i was not on its cycle."""
-        if self.links[i] == i:
+        old = int(self.links[i])
+        if old == i:
             return
         self.links[i] = i
-        p = self.links.copy()
-        for _ in range(self.depth):  # pointer doubling: p = c^(2^k)
-            p = p[p]
-        comp = p == i
+        self.indeg[old] -= 1
         t = self.table[i]
-        size = comp.sum()
-        if size == self.cnt[t]:
-            return  # i was on the cycle: the table stays connected
-        u = int(np.flatnonzero(~self.active)[0])
+        if self.indeg[i] == 0:
+            if self.cnt[t] == 1:
+                return
+            comp = np.array([i])
+        else:
+            members = np.flatnonzero(self.table == t)
+            p = np.searchsorted(members, self.links[members])
+            for _ in range(int(np.ceil(np.log2(len(members)))) + 1):  # p = c^(2^k)
+                p = p[p]
+            comp = members[p == np.searchsorted(members, i)]
+            if len(comp) == self.cnt[t]:
+                return  # i was on the cycle: the table stays connected
+        u = int(np.argmin(self.active))
+        self.top = max(self.top, u + 1)
         self.table[comp] = u
-        self.cnt[u] = size
+        self.cnt[u] = len(comp)
         self.s1[u] = self.X[comp].sum(axis=0)
         self.s2[u] = self.outer[comp].sum(axis=0)
         self.active[u] = True
@@ -127,23 +201,23 @@ class _Tables:
         self.s1[t] -= self.s1[u]
         self.s2[t] -= self.s2[u]
         both = np.array([t, u])
-        self.lml[both] = niw_log_marginal(self.cnt[both], self.s1[both], self.s2[both],
-                                          self.prior)
+        self.lml[both] = self.L(self.cnt[both], self.s1[both], self.s2[both])
 
     def merge_gains(self, own: int) -> np.ndarray:
-        """L(A ∪ B) − L(A) − L(B) for every table B (0 for A itself and inactive slots)."""
-        idx = np.flatnonzero(self.active)
-        idx = idx[idx != own]
-        gains = np.zeros(len(self.cnt))
-        if idx.size:
-            merged = niw_log_marginal(self.cnt[idx] + self.cnt[own], self.s1[idx] + self.s1[own],
-                                      self.s2[idx] + self.s2[own], self.prior)
-            gains[idx] = merged - self.lml[idx] - self.lml[own]
+        """L(A ∪ B) − L(A) − L(B) for the used table slots B (0 for A itself and free slots)."""
+        k = self.top
+        merged = self.L(self.cnt[:k] + self.cnt[own], self.s1[:k] + self.s1[own],
+                        self.s2[:k] + self.s2[own])
+        gains = merged - self.lml[:k] - self.lml[own]
+        gains[own] = 0.0
+        gains[~self.active[:k]] = 0.0
         return gains
 
     def link(self, i: int, j: int) -> None:
         """Set c_i = j (i is a root), merging the two tables if they differ."""
         self.links[i] = j
+        if j != i:
+            self.indeg[j] += 1
         a, b = self.table[i], self.table[j]
         if a == b:
             return
@@ -151,9 +225,14 @@ class _Tables:
         self.cnt[b] += self.cnt[a]
         self.s1[b] += self.s1[a]
         self.s2[b] += self.s2[a]
-        self._refresh(b)
+        self.lml[b] = self.L(self.cnt[b:b + 1], self.s1[b:b + 1], self.s2[b:b + 1])[0]
         self.active[a] = False
         self.cnt[a] = 0.0
+        self.s1[a] = 0.0
+        self.s2[a] = 0.0
+        self.lml[a] = 0.0
+        while self.top > 1 and not self.active[self.top - 1]:
+            self.top -= 1
 
     def log_likelihood(self) -> float:
         return float(self.lml[self.active].sum())
@@ -212,34 +291,40 @@ def _dissolve_small(X: np.ndarray, V: np.ndarray, labels: np.ndarray, prior: NIW
     return np.unique(out, return_inverse=True)[1]
 
 
-def _sample_index(logw: np.ndarray, rng: np.random.Generator) -> int:
-    w = np.exp(logw - logw.max())
-    c = np.cumsum(w)
-    return int(min(np.searchsorted(c, rng.random() * c[-1], side="right"), len(c) - 1))
-
-
 class PCGMM(BayesianMixture):
     """Physically-consistent GMM fitted by collapsed Gibbs sampling of a dd-CRP.
+
+    Defaults are the published ones (Figueroa & Billard 2018 and the authors' phys-gmm code):
+    α = 2, κ0 = 1, ν0 = d, Ψ0 = diag of the data covariance, μ0 = data mean, the length-scale
+    rule of :func:`default_length_scale` with sensitivity 2, 20 sweeps over every point.
 
     Parameters
     ----------
     alpha : float
-        Self-link weight of the dd-CRP (larger → more tables). Compared with Δ_ij ∈ [0, 2].
+        Self-link weight added to Δ_ii (p(c_i = i) ∝ α + Δ_ii, Δ_ii = 2 for a moving point, as
+        the authors' S + αI); compared with Δ_ij ∈ [0, 2].
     length_scale : float or "auto"
-        h in the locality term exp(−‖x_i − x_j‖²/(2h²)) (i.e. l = 1/(2h²)); "auto" takes
-        10 % of the diagonal of the data's bounding box.
+        The rate l of the locality term exp(−l ‖x_i − x_j‖); "auto" applies the authors' rule
+        (:func:`default_length_scale` with ``l_sensitivity``).
+    l_sensitivity : float
+        Sensitivity of the "auto" rule (the authors' default 2).
     n_iter : int
         Gibbs sweeps over all customers (one iteration = one sweep).
-    max_points : int
-        Fit on a seeded random subset of at most this many points; the others are labelled by
-        the fitted mixture's responsibility argmax (positions only).
-    kappa0, nu0, psi_fraction : float
-        NIW prior: μ0 = data mean, κ0, ν0 (default d + 2), and Ψ0 such that the prior mean
-        covariance is ``psi_fraction²`` × the data covariance (1: the data covariance itself,
-        a weak prior since ν0 = d + 2).
+    subsample : int or "auto"
+        Fit on every ``subsample``-th point (the authors' ``sub_sample``; 1 = every point);
+        "auto" is the rule of the authors' LPV-DS demo (ds-opt ``demo_learn_lpvDS``): every
+        2nd point above 500 points, else every point. The others are labelled by the fitted
+        mixture's responsibility argmax weighed by direction agreement.
+    direction_gate : bool
+        Set Δ_ij = 0 for velocities more than 90° apart (not in the paper; off by default).
+    kappa0, nu0 : float
+        NIW prior: κ0 (default 1) and ν0 (default None → d, the authors' value).
+    psi_fraction : float
+        Ψ0 = ``psi_fraction²`` × diag of the data covariance (1: the authors' Λ0).
     min_weight : float
         Tables with fewer than max(d + 1, ``min_weight`` · n) of the n fitted points are
-        dissolved; their points go to the kept component of highest responsibility.
+        dissolved (the authors drop singleton tables); their points go to the kept component
+        of highest responsibility.
     reg_covar : float
         Added to each covariance diagonal, relative to the mean data variance.
     random_state : None, int or numpy Generator
@@ -251,7 +336,7 @@ class PCGMM(BayesianMixture):
     weights_ : ndarray (K,)
     means_ : ndarray (K, d)
     covariances_ : ndarray (K, d, d)
-        Position covariances (SPD).
+        NIW posterior-mean position covariances (SPD).
     labels_ : ndarray (N,)
     n_components_ : int
     n_iter_ : int
@@ -261,20 +346,23 @@ class PCGMM(BayesianMixture):
     log_posterior_ : float
         Joint log probability (up to a constant) of the returned link state.
     length_scale_ : float
+        The rate l used.
     """
 
-    def __init__(self, *, alpha: float = 1.0, length_scale: float | str = "auto",
-                 n_iter: int = 20, max_points: int = 500, kappa0: float = 0.01,
-                 nu0: float | None = None, psi_fraction: float = 1.0, min_weight: float = 0.02,
-                 reg_covar: float = 1e-6,
+    def __init__(self, *, alpha: float = 2.0, length_scale: float | str = "auto",
+                 l_sensitivity: float = 2.0, n_iter: int = 20, subsample: int | str = "auto",
+                 direction_gate: bool = False, kappa0: float = 1.0, nu0: float | None = None,
+                 psi_fraction: float = 1.0, min_weight: float = 0.0, reg_covar: float = 1e-6,
                  random_state: Any = 0, callback: Callable[[int, int, int], Any] | None = None
                  ) -> None:
         super().__init__(alpha=alpha, kappa0=kappa0, nu0=nu0, psi_fraction=psi_fraction,
                          min_weight=min_weight, reg_covar=reg_covar, random_state=random_state,
                          callback=callback)
         self.length_scale = length_scale
+        self.l_sensitivity = l_sensitivity
         self.n_iter = n_iter
-        self.max_points = max_points
+        self.subsample = subsample
+        self.direction_gate = direction_gate
 
     def fit(self, X: Any, X_dot: Any) -> PCGMM:
         """Cluster positions ``X`` (N, d) using velocities ``X_dot`` (N, d).
@@ -290,19 +378,22 @@ class PCGMM(BayesianMixture):
         c = self._check(X, X_dot)
         X, V, rng = c.X, c.V, c.rng
         n_iter = check_positive_int(self.n_iter, "n_iter")
-        max_points = check_positive_int(self.max_points, "max_points", minimum=2)
-        n = len(X)
+        step = _subsample_step(self.subsample, len(X))
         if isinstance(self.length_scale, str):
             if self.length_scale != "auto":
                 raise ValueError(f"length_scale must be a positive number or 'auto'; got "
                                  f"{self.length_scale!r}.")
-            h = default_length_scale(X)
+            sens = check_positive_float(self.l_sensitivity, "l_sensitivity")
         else:
-            h = check_positive_float(self.length_scale, "length_scale")
-        sub = np.sort(rng.choice(n, max_points, replace=False)) if n > max_points else None
+            rate = check_positive_float(self.length_scale, "length_scale")
+        sub = np.arange(0, len(X), step) if step > 1 and len(X) > step * (X.shape[1] + 1) \
+            else None
         Xs, Vs = (X, V) if sub is None else (X[sub], V[sub])
-        prior = self._niw_prior(Xs)
-        labels_s, log_post, sweeps = self._gibbs(Xs, Vs, h, c.alpha, prior, n_iter, rng)
+        if isinstance(self.length_scale, str):
+            rate = default_length_scale(Xs, sens)
+        prior = self._pc_prior(Xs)
+        W = pc_similarity(Xs, Vs, rate, direction_gate=bool(self.direction_gate))
+        labels_s, log_post = _gibbs(Xs, W, c.alpha, prior, n_iter, rng, self.callback)
         labels_s = _dissolve_small(Xs, Vs, labels_s, prior, c.min_weight)
         K = int(labels_s.max()) + 1
         cnt, s1, s2 = sufficient_statistics(Xs, labels_s, K)
@@ -314,33 +405,80 @@ class PCGMM(BayesianMixture):
         else:
             labels = _gated_assignment(X, V, Vs, labels_s, weights, means, covs)
             labels[sub] = labels_s
-        self._set_mixture(V, weights, means, covs, labels, n_iter=sweeps,
+        self._set_mixture(V, weights, means, covs, labels, n_iter=n_iter,
                           log_posterior=log_post)
-        self.length_scale_ = h
+        self.length_scale_ = rate
         return self
 
-    def _gibbs(self, X: np.ndarray, V: np.ndarray, h: float, alpha: float, prior: NIWPrior,
-               n_iter: int, rng: np.random.Generator) -> tuple[np.ndarray, float, int]:
-        n = len(X)
-        logw = pc_similarity_log(X, V, h)
-        log_alpha = float(np.log(alpha))
-        np.fill_diagonal(logw, log_alpha)
-        # Initial links drawn from the dd-CRP prior alone.
-        links = np.argmax(logw + rng.gumbel(size=logw.shape), axis=1)  # Gumbel-max
-        tables = _Tables(X, prior, links)
-        rows = np.arange(n)
-        best_lp, best_labels = -np.inf, tables.table.copy()
-        for sweep in range(1, n_iter + 1):
-            for i in rng.permutation(n):
-                tables.unlink(i)
-                gains = tables.merge_gains(tables.table[i])
-                score = logw[i] + gains[tables.table]
-                score[i] = log_alpha
-                tables.link(i, _sample_index(score, rng))
-            lp = float(logw[rows, tables.links].sum()) + tables.log_likelihood()
-            if lp > best_lp:
-                best_lp, best_labels = lp, tables.table.copy()
-            if self.callback is not None:
-                self.callback(sweep, n_iter, int(tables.active.sum()))
-        _, labels = np.unique(best_labels, return_inverse=True)
-        return labels, best_lp, n_iter
+    def _pc_prior(self, X: np.ndarray) -> NIWPrior:
+        """μ0 = mean, κ0, ν0 (None → d), Ψ0 = psi_fraction² · diag(var) (+ a tiny floor)."""
+        d = X.shape[1]
+        nu0 = float(d) if self.nu0 is None else check_positive_float(self.nu0, "nu0")
+        if nu0 <= d - 1:
+            raise ValueError(f"nu0 must be > d − 1 = {d - 1}; got {nu0}.")
+        var = np.var(X, axis=0, ddof=1) if len(X) > 1 else np.ones(d)
+        floor = 1e-6 * (float(var.mean()) or 1.0)
+        psi = np.diag(float(self.psi_fraction) ** 2 * var + floor)
+        return NIWPrior(mu0=X.mean(axis=0), kappa0=float(self.kappa0), nu0=nu0, psi0=psi)
+
+
+def _subsample_step(subsample: int | str, n: int) -> int:
+    """Stride of the fitted subset: an int ≥ 1, or "auto" = the authors' LPV-DS rule (2 above
+    500 points, else 1)."""
+    if isinstance(subsample, str):
+        if subsample != "auto":
+            raise ValueError(f"subsample must be an integer >= 1 or 'auto'; got {subsample!r}.")
+        return 2 if n > 500 else 1
+    return check_positive_int(subsample, "subsample")
+
+
+def link_log_prior(W: np.ndarray, alpha: float, links: np.ndarray) -> float:
+    """Σ_i log p(c_i) of the dd-CRP with weights W (diagonal: Δ_ii) and self weight α + Δ_ii."""
+    n = len(links)
+    rows = np.arange(n)
+    tot = W.sum(axis=1) + alpha
+    w = W[rows, links] + np.where(links == rows, alpha, 0.0)
+    return float(np.sum(np.log(w) - np.log(tot)))
+
+
+def link_conditional(tables: _Tables, Wa: np.ndarray, i: int) -> np.ndarray:
+    """Unnormalized p(c_i = j | c_−i, X) over j (N,), for i already unlinked (c_i = i).
+
+    ``Wa[i, j]`` = Δ_ij, with α + Δ_ii on the diagonal; linking to a point of another table B
+    multiplies by exp(L(A ∪ B) − L(A) − L(B)) (A: i's table), scaled by a common factor.
+    """
+    gains = tables.merge_gains(tables.table[i])
+    eg = np.exp(gains - gains.max())
+    return Wa[i] * eg[tables.table]
+
+
+def _gibbs(X: np.ndarray, W: np.ndarray, alpha: float, prior: NIWPrior, n_iter: int,
+           rng: np.random.Generator, callback: Callable[[int, int, int], Any] | None
+           ) -> tuple[np.ndarray, float]:
+    """Collapsed Gibbs over the links c_i; labels of the visited state of highest joint.
+
+    The chain starts from a draw of the dd-CRP prior (the authors start from c_i = i; both are
+    valid initial states, the prior draw starts with far fewer tables and so sweeps faster).
+    """
+    n = len(X)
+    Wa = W.copy()
+    Wa[np.diag_indices(n)] += alpha
+    cum = np.cumsum(Wa, axis=1)
+    links = np.array([min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1], side="right")),
+                          n - 1) for i in range(n)])
+    del cum
+    tables = _Tables(X, prior, links)
+    best_lp, best_labels = -np.inf, tables.table.copy()
+    for sweep in range(1, n_iter + 1):
+        for i in rng.permutation(n):
+            tables.unlink(i)
+            cw = np.cumsum(link_conditional(tables, Wa, i))
+            j = min(int(np.searchsorted(cw, rng.random() * cw[-1], side="right")), n - 1)
+            tables.link(i, j)
+        lp = link_log_prior(W, alpha, tables.links) + tables.log_likelihood()
+        if lp > best_lp:
+            best_lp, best_labels = lp, tables.table.copy()
+        if callback is not None:
+            callback(sweep, n_iter, int(tables.active.sum()))
+    _, labels = np.unique(best_labels, return_inverse=True)
+    return labels, best_lp
