@@ -234,6 +234,8 @@ def test_pcgmm_tables_follow_links_through_moves():
         i = int(rng.integers(25))
         tab.unlink(i)
         _check_tables(tab, X)
+        if rng.random() < 0.5:  # as in a sweep: the merge gains (cached) precede the link
+            tab.merge_gains(tab.table[i])
         tab.link(i, int(rng.integers(25)))
         _check_tables(tab, X)
 

@@ -127,11 +127,16 @@ class _SmallNIW:
     def __call__(self, cnt: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
         c = cnt.astype(np.intp)
         b = self.b0 + s1
+        if self.d == 2:  # the three entries of the symmetric Ψ_n only
+            P, ik = self.psi_plus, 1.0 / self.kn[c]
+            b0, b1 = b[:, 0], b[:, 1]
+            m00 = P[0, 0] + s2[:, 0, 0] - b0 * b0 * ik
+            m11 = P[1, 1] + s2[:, 1, 1] - b1 * b1 * ik
+            m01 = P[0, 1] + s2[:, 0, 1] - b0 * b1 * ik
+            return self.base[c] - self.half_vn[c] * np.log(m00 * m11 - m01 * m01)
         M = self.psi_plus + s2 - (b[:, :, None] * b[:, None, :]) / self.kn[c][:, None, None]
         if self.d == 1:
             det = M[:, 0, 0]
-        elif self.d == 2:
-            det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
         elif self.d == 3:
             det = (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
                    - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
@@ -169,9 +174,11 @@ class _Tables:
         self.lml[:K] = self.L(cnt, s1, s2)
         self.active[:K] = True
         self.top = K
+        self._merged: tuple[int, np.ndarray] | None = None
 
     def unlink(self, i: int) -> None:
         """Set c_i = i, splitting i's table when i was not on its cycle."""
+        self._merged = None
         old = int(self.links[i])
         if old == i:
             return
@@ -208,6 +215,7 @@ class _Tables:
         k = self.top
         merged = self.L(self.cnt[:k] + self.cnt[own], self.s1[:k] + self.s1[own],
                         self.s2[:k] + self.s2[own])
+        self._merged = (own, merged)  # L(A ∪ B), reused by the link that follows
         gains = merged - self.lml[:k] - self.lml[own]
         gains[own] = 0.0
         gains[~self.active[:k]] = 0.0
@@ -225,7 +233,12 @@ class _Tables:
         self.cnt[b] += self.cnt[a]
         self.s1[b] += self.s1[a]
         self.s2[b] += self.s2[a]
-        self.lml[b] = self.L(self.cnt[b:b + 1], self.s1[b:b + 1], self.s2[b:b + 1])[0]
+        cached = self._merged
+        if cached is not None and cached[0] == a and b < len(cached[1]):
+            self.lml[b] = cached[1][b]
+        else:
+            self.lml[b] = self.L(self.cnt[b:b + 1], self.s1[b:b + 1], self.s2[b:b + 1])[0]
+        self._merged = None
         self.active[a] = False
         self.cnt[a] = 0.0
         self.s1[a] = 0.0
