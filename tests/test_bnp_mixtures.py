@@ -18,8 +18,8 @@ from stableds.mixture._niw import (
     student_t_log_pdf,
     sufficient_statistics,
 )
-from stableds.mixture.consistency import direction_spread
-from stableds.mixture.damm import geodesic_sq, mean_directions
+from stableds.mixture.consistency import direction_spread, unit_directions
+from stableds.mixture.damm import geodesic_sq, mean_directions, merge_straight
 from stableds.mixture.pcgmm import (
     _components,
     _SmallNIW,
@@ -408,3 +408,25 @@ def test_bic_sweep_stops_after_two_rises_and_scores_match_definition():
     assert early.scores[1] == pytest.approx(-2 * ll * len(X) + 5 * np.log(len(X)))
     with pytest.raises(ValueError, match="patience must be an integer >= 1; got 0"):
         fit_gmm(X, "bic", patience=0)
+
+
+def test_damm_merge_straight_joins_collinear_pieces_only():
+    rng = np.random.default_rng(0)
+    t = rng.uniform(0.0, 9.0, 300)
+    lane = np.c_[t, rng.normal(0, 0.1, 300)]
+    X = np.vstack([lane, lane + [0.0, 1.5], lane + [0.0, 3.0]])
+    V = np.vstack([np.tile([1.0, 0.0], (300, 1)), np.tile([1.0, 0.0], (300, 1)),
+                   np.tile([-1.0, 0.0], (300, 1))])
+    U, moving = unit_directions(V)
+    # Each lane over-segmented into three pieces along its length.
+    labels = np.concatenate([np.digitize(t, [3.0, 6.0]) + 3 * k for k in range(3)])
+    prior = default_niw_prior(X, kappa0=0.01, psi_fraction=1.0)
+    out = merge_straight(X, U, moving.astype(float), labels, prior, max_angle=np.deg2rad(10),
+                         tolerance=1.0)
+    # The pieces of each lane are merged; parallel lanes 1.5 apart (15 σ) and the opposite
+    # lane stay apart.
+    assert len(np.unique(out)) == 3
+    for k in range(3):
+        assert len(np.unique(out[300 * k:300 * (k + 1)])) == 1
+    assert len(np.unique(merge_straight(X, U, moving.astype(float), labels, prior,
+                                        max_angle=np.deg2rad(10), tolerance=0.0))) == 9

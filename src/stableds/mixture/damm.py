@@ -50,7 +50,7 @@ from ._niw import (
 )
 from .consistency import unit_directions
 
-__all__ = ["DAMM", "mean_directions", "geodesic_sq"]
+__all__ = ["DAMM", "mean_directions", "geodesic_sq", "merge_straight"]
 
 
 def _normalize_rows(R: np.ndarray) -> np.ndarray:
@@ -81,6 +81,61 @@ def geodesic_sq(U: np.ndarray, M: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(U @ M.T, -1.0, 1.0)) ** 2
 
 
+def merge_straight(X: np.ndarray, U: np.ndarray, w: np.ndarray, labels: np.ndarray,
+                   prior: NIWPrior, *, max_angle: float, tolerance: float) -> np.ndarray:
+    """Greedily merge adjacent components that continue each other in direction.
+
+    A pair (k, j) qualifies when the angle between their mean directions is ≤ ``max_angle``
+    (radians), their means are within 4 Mahalanobis units of (Σ_k + Σ_j)/2 (adjacent pieces
+    of a uniform segment are √12 apart), and the mean
+    log-likelihood of their points under the merged Gaussian (NIW posterior mean) is at most
+    ``tolerance`` nats below that under their own. The qualifying pair of closest means is
+    merged, and the search repeats until no pair qualifies.
+
+    Parameters
+    ----------
+    X : ndarray (N, d)
+    U, w : ndarray (N, d), (N,)
+        Unit velocities and 1 / 0 weights (moving / not).
+    labels : ndarray (N,)
+    prior : NIWPrior
+    max_angle, tolerance : float
+
+    Returns
+    -------
+    ndarray (N,)
+        Labels 0..K'−1.
+    """
+    _, z = np.unique(labels, return_inverse=True)
+    while True:
+        K = int(z.max()) + 1
+        if K < 2:
+            return z
+        cnt, s1, s2 = sufficient_statistics(X, z, K)
+        mu, cov = niw_posterior_covariance(cnt, s1, s2, prior)
+        M, _ = mean_directions(U, w, z, K)
+        own = gaussian_log_pdf(X, mu, cov)[np.arange(len(z)), z]
+        best = None
+        for k in range(K):
+            for j in range(k + 1, K):
+                if np.arccos(np.clip(M[k] @ M[j], -1.0, 1.0)) > max_angle:
+                    continue
+                diff = mu[k] - mu[j]
+                maha = float(diff @ np.linalg.solve(0.5 * (cov[k] + cov[j]), diff))
+                if maha > 16.0 or (best is not None and maha >= best[0]):
+                    continue
+                both = (z == k) | (z == j)
+                m_mu, m_cov = niw_posterior_covariance(cnt[[k]] + cnt[[j]], s1[[k]] + s1[[j]],
+                                                       s2[[k]] + s2[[j]], prior)
+                loss = float(np.mean(own[both] - gaussian_log_pdf(X[both], m_mu, m_cov)[:, 0]))
+                if loss <= tolerance:
+                    best = (maha, k, j)
+        if best is None:
+            return z
+        z = np.where(z == best[2], best[1], z)
+        _, z = np.unique(z, return_inverse=True)
+
+
 class DAMM(BayesianMixture):
     """Directionality-aware Dirichlet-process mixture fitted by parallel sub-cluster sampling.
 
@@ -109,6 +164,13 @@ class DAMM(BayesianMixture):
         After sampling, components with fewer than max(d + 1, ``min_weight`` · N) points are
         dissolved and their points moved to the kept component of highest joint (position and
         direction) likelihood.
+    merge_angle : float or None
+        After sampling, merge pairs of adjacent components (means within 4 Mahalanobis units
+        of their average covariance) whose mean directions are within this angle (degrees)
+        and whose merged position Gaussian loses at most ``merge_tolerance`` nats per point
+        of log-likelihood, closest pair first (:func:`merge_straight`); None: no merge step.
+    merge_tolerance : float
+        Per-point log-likelihood loss allowed by the merge step.
     reg_covar : float
         Added to each covariance diagonal, relative to the mean data variance.
     random_state : None, int or numpy Generator
@@ -135,6 +197,7 @@ class DAMM(BayesianMixture):
                  nu0: float | None = None, psi_fraction: float = 1.0,
                  direction_std: float = 0.2, direction_strength: float = 2.0,
                  n_init_components: int = 8, split_burn_in: int = 3, min_weight: float = 0.01,
+                 merge_angle: float | None = None, merge_tolerance: float = 1.0,
                  reg_covar: float = 1e-6, random_state: Any = 0,
                  callback: Callable[[int, int, int], Any] | None = None) -> None:
         super().__init__(alpha=alpha, kappa0=kappa0, nu0=nu0, psi_fraction=psi_fraction,
@@ -146,6 +209,8 @@ class DAMM(BayesianMixture):
         self.direction_strength = direction_strength
         self.n_init_components = n_init_components
         self.split_burn_in = split_burn_in
+        self.merge_angle = merge_angle
+        self.merge_tolerance = merge_tolerance
 
     def fit(self, X: Any, X_dot: Any) -> DAMM:
         """Cluster positions ``X`` (N, d) jointly with the directions of ``X_dot`` (N, d).
@@ -172,6 +237,11 @@ class DAMM(BayesianMixture):
                            prior=self._niw_prior(X), min_weight=c.min_weight)
         z, log_post = sampler.run(k0, n_iter, burn, rng, self.callback)
         z = sampler._dissolve_small(z)
+        if self.merge_angle is not None:
+            angle = check_positive_float(self.merge_angle, "merge_angle")
+            tol = check_positive_float(self.merge_tolerance, "merge_tolerance", allow_zero=True)
+            z = merge_straight(X, sampler.U, sampler.w, z, sampler.prior,
+                               max_angle=np.deg2rad(angle), tolerance=tol)
         K = int(z.max()) + 1
         cnt, s1, s2 = sampler._stats(z, K)
         means, covs = niw_posterior_covariance(cnt, s1, s2, sampler.prior)
