@@ -4,7 +4,7 @@ from . import metrics
 from ._version import __version__
 from .data import builtin_names, lasa_names, load_builtin, load_data, load_demos, load_lasa
 from .demos import Demonstrations
-from .ds import GMRDS, LPVDS, SEDS, DynamicalSystem, PoseDS, QuaternionDS
+from .ds import GMRDS, LPVDS, SEDS, DiffeoDS, DynamicalSystem, PoseDS, QuaternionDS
 from .io import load, save
 from .math.lyapunov import StabilityCertificate
 from .pose import PoseDemonstrations
@@ -17,6 +17,7 @@ __all__ = [
     "GMRDS",
     "SEDS",
     "LPVDS",
+    "DiffeoDS",
     "QuaternionDS",
     "PoseDS",
     "PoseDemonstrations",

@@ -42,6 +42,9 @@ METHODS: dict[str, tuple[dict[str, Any], str]] = {
                          "LPV-DS on a PC-GMM mixture, P-QLF"),
     "lpvds-damm-pqlf": ({"class": "LPVDS", "params": {"constraint": "pqlf", "clustering": "damm"}},
                         "LPV-DS on a DAMM mixture, P-QLF"),
+    "diffeo": ({"class": "DiffeoDS", "params": {}},
+               "straight-line DS pulled back through a learned diffeomorphism (non-quadratic "
+               "Lyapunov function)"),
     "pose": ({"class": "PoseDS", "params": {}},
              "position (LPV-DS P-QLF) + orientation (quaternion LPV-DS QLF), for poses"),
 }

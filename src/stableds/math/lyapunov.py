@@ -21,6 +21,7 @@ along its slowest direction.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,14 +36,17 @@ class StabilityCertificate:
     Attributes
     ----------
     kind : str
-        ``"none"`` (no certificate exists, e.g. GMR), ``"qlf"`` (P = I) or ``"pqlf"``.
+        ``"none"`` (no certificate exists, e.g. GMR), ``"qlf"`` (P = I), ``"pqlf"`` or
+        ``"diffeo"`` (V(x) = ‖φ(x) − φ(x*)‖² through a diffeomorphism φ, see
+        :mod:`stableds.math.diffeo`).
     holds : bool
         True when every condition is met within the tolerances.
     lyapunov : str
         The Lyapunov function, in words.
     P : ndarray (d, d) or None
     min_eig_P : float
-        Smallest eigenvalue of P (NaN when there is no P).
+        Smallest eigenvalue of P (NaN when there is no P); for a non-quadratic V (``value``
+        given), the constant c > 0 with V(x) ≥ c‖x − x*‖² everywhere.
     max_eigs : ndarray (K,)
         Largest eigenvalue of the symmetric part A_kᵀP + P A_k per component.
     margin : float
@@ -58,6 +62,9 @@ class StabilityCertificate:
         certificate; ≤ 0 when the conditions fail).
     attractor : ndarray (d,) or None
         The equilibrium the certificate is about.
+    value : callable or None
+        V(X) for points (n, d) when V is not the quadratic (x − x*)ᵀP(x − x*) (then ``P`` is
+        None); used by :meth:`time_to_reach`.
     """
 
     kind: str
@@ -72,12 +79,15 @@ class StabilityCertificate:
     details: dict = field(default_factory=dict)
     rate: float = float("nan")
     attractor: np.ndarray | None = None
+    value: Callable[[np.ndarray], np.ndarray] | None = field(default=None, compare=False,
+                                                             repr=False)
 
     def time_to_reach(self, starts: np.ndarray, tol: float) -> np.ndarray:
         """Guaranteed time for trajectories from ``starts`` to come within ``tol`` of x*.
 
         From V̇ ≤ −λ V and λ_min(P)‖x − x*‖² ≤ V: t ≤ ln(V(x₀) / (λ_min(P) tol²)) / λ,
-        and 0 for starts already within the tolerance.
+        and 0 for starts already within the tolerance (for a non-quadratic V, ``value`` gives
+        V(x₀) and ``min_eig_P`` the constant c of V ≥ c‖x − x*‖²).
 
         Parameters
         ----------
@@ -100,13 +110,15 @@ class StabilityCertificate:
         if not (np.isfinite(tol) and tol > 0):
             raise ValueError(f"tol must be a positive finite distance; got {tol!r}.")
         X = np.atleast_2d(np.asarray(starts, dtype=float))
-        if self.attractor is None or self.P is None:
+        if self.attractor is None or (self.P is None and self.value is None):
             return np.full(X.shape[0], np.inf)
         d = len(self.attractor)
         if X.shape[1] != d:
             raise ValueError(f"starts must have {d} columns (the model's dimension); got "
                              f"{X.shape[1]}.")
-        return time_to_tolerance_bound(lyapunov_value(X, self.attractor, self.P),
+        V0 = (lyapunov_value(X, self.attractor, self.P) if self.value is None
+              else np.asarray(self.value(X), dtype=float))
+        return time_to_tolerance_bound(V0,
                                        rate=self.rate, min_eig_P=self.min_eig_P,
                                        tol=tol,
                                        distance=np.linalg.norm(X - self.attractor, axis=1))

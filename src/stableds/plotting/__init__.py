@@ -69,7 +69,22 @@ def _certificate(model: Any):
         cert = model.stability_certificate()
     except (AttributeError, NotImplementedError):
         return None
-    return cert if getattr(cert, "P", None) is not None else None
+    if getattr(cert, "P", None) is None and not callable(getattr(model, "lyapunov", None)):
+        return None
+    return cert if cert.kind != "none" else None
+
+
+def _lyapunov_on(model: Any, cert: Any, pts: np.ndarray, vel: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """V and V̇ at points: the model's own ``lyapunov(X) -> (V, V̇)`` when it has one (a
+    non-quadratic V, e.g. :class:`~stableds.ds.diffeo.DiffeoDS`), else the certificate's
+    quadratic (x − x*)ᵀP(x − x*)."""
+    own = getattr(model, "lyapunov", None)
+    if callable(own):
+        return own(pts)
+    target = model.attractor_
+    return (lyapunov_value(pts, target, cert.P),
+            lyapunov_derivative(pts, vel, target, cert.P))
 
 
 def _draw_field_2d(ax: Any, model: Any, bounds: np.ndarray, density: int) -> None:
@@ -82,9 +97,7 @@ def _draw_field_2d(ax: Any, model: Any, bounds: np.ndarray, density: int) -> Non
                   color="#4a78b0", density=1.3, linewidth=0.6, arrowsize=0.7)
     cert = _certificate(model)
     if cert is not None:
-        target = model.attractor_
-        V = lyapunov_value(pts, target, cert.P).reshape(gx.shape)
-        V_dot = lyapunov_derivative(pts, vel, target, cert.P).reshape(gx.shape)
+        V, V_dot = (v.reshape(gx.shape) for v in _lyapunov_on(model, cert, pts, vel))
         ax.contourf(gx, gy, np.sign(V_dot), levels=[-1.5, 0.0, 1.5],
                     colors=["#e8f4e8", "#f9d6d5"], alpha=0.55, zorder=0)
         levels = np.quantile(V, [0.01, 0.03, 0.08, 0.15, 0.3, 0.5])
@@ -141,7 +154,9 @@ def plot_model(model: Any, demos: Demonstrations | None = None, *,
     """The learned field with demonstrations and reproductions.
 
     2-D: streamlines of f, Gaussian components (2σ ellipses), and — for a model with a
-    certificate — Lyapunov level sets of V and the sign of V̇ (green: V̇ < 0, red: V̇ > 0).
+    certificate — Lyapunov level sets of V and the sign of V̇ (green: V̇ < 0, red: V̇ > 0);
+    V is the model's own ``lyapunov(X)`` when it has one (curved level sets of a
+    diffeomorphic model), else the certificate's quadratic.
     3-D and above: demos and reproductions in 3-D (first three coordinates).
 
     Parameters

@@ -59,7 +59,9 @@ def field_on_grid(model: DynamicalSystem, lower: np.ndarray, upper: np.ndarray, 
         "lyapunov": None,
     }
     if with_lyapunov:
-        V = lyapunov_value(pts, np.asarray(model.attractor_, dtype=float), lyapunov_P)
+        own = getattr(model, "lyapunov", None)   # a non-quadratic V (DiffeoDS) draws its own
+        V = own(pts)[0] if callable(own) else \
+            lyapunov_value(pts, np.asarray(model.attractor_, dtype=float), lyapunov_P)
         out["lyapunov"] = _finite(V.reshape(ny, nx))
     return out
 

@@ -1,0 +1,299 @@
+"""A stable DS through a learned diffeomorphism: a straight-line latent system pulled back.
+
+f(x) = ℓ s(u) J_φ(u)⁻¹ (−a (φ(u) − φ(0))), u = (x − x*)/ℓ, with φ a composition of additive
+coupling layers (a global diffeomorphism of ℝᵈ by construction) and s > 0 a speed factor;
+the construction, the Lyapunov function V(x) = ‖φ(u) − φ(0)‖² and the matching are described
+in :mod:`stableds.math.diffeo` (Perrin & Schlehuber-Caissier 2016, "Fast diffeomorphic
+matching to learn globally asymptotically stable nonlinear dynamical systems"; Rana et al.
+2020, "Euclideanizing Flows: Diffeomorphic Reduction for Learning Stable Dynamical Systems";
+Neumann & Steil 2015, "Learning robot motions with stable dynamical systems under
+diffeomorphic transformations"). Unlike the QLF / P-QLF learners, V is not quadratic, so the
+model can follow demonstrations that turn around the attractor.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .._validation import (
+    as_points,
+    check_is_fitted,
+    check_option,
+    check_positive_float,
+    check_positive_int,
+    check_random_state,
+)
+from ..demos import Demonstrations
+from ..exceptions import DataError, ModelFileError
+from ..math.diffeo import (
+    CouplingMaps,
+    coupling_forward,
+    coupling_structure_error,
+    cover_centers,
+    fit_couplings,
+    fit_speed,
+    inverse_lipschitz_bound,
+    line_targets,
+    mean_path,
+    pullback_velocity,
+    random_couplings,
+    speed_field,
+    speed_lower_bound,
+)
+from ..math.lyapunov import StabilityCertificate
+from .base import CHUNK, DynamicalSystem, check_convergent_data, duration_margin, state_array
+
+__all__ = ["DiffeoDS"]
+
+
+class DiffeoDS(DynamicalSystem):
+    """Diffeomorphic DS: demonstrations unrolled onto a straight line by a learned φ.
+
+    Parameters
+    ----------
+    n_layers : int, default 12
+        Coupling layers of φ (each conditions on one coordinate, in turn).
+    n_features : int, default 64
+        Random Fourier features per layer.
+    bandwidth : float, default 0.7
+        Length scale of the features, in units of ℓ (the RMS distance of the data to the
+        attractor): smaller follows sharper turns, larger generalizes more smoothly.
+    n_path_points : int, default 200
+        Points of the demonstrations' mean path that are matched.
+    max_iter : int, default 500
+        L-BFGS iterations of the matching.
+    ridge : float, default 1e-4
+        Penalty on the squared feature weights of the matching.
+    speed_radius : float, default 0.1
+        Radius of the speed factor's bumps, in units of ℓ.
+    speed_ridge : float, default 1e-3
+    rate : float or "auto", default "auto"
+        Guaranteed rate λ (1/time) of V̇ ≤ −λV. ``"auto"``:
+        :func:`~stableds.ds.base.duration_margin` (0.3 / the longest demo's duration, the
+        floor every certified method uses).
+    random_state : int, default 0
+        Seed of the random features.
+
+    Learned attributes
+    ------------------
+    attractor_ : ndarray (d,)
+    scale_ : float
+        ℓ.
+    conditioners_ : ndarray (L,)
+    frequencies_, phases_ : ndarray (L, M)
+    weights_ : ndarray (L, M, d)
+    gain_ : float
+        a, the latent system's gain (1 / the longest demo's duration).
+    speed_centers_ : ndarray (P, d)
+        Bump centres of s, in normalized coordinates.
+    speed_radius_ : float
+    speed_weights_ : ndarray (P,)
+    speed_offset_ : float
+    margin_ : float
+        The rate the certificate must reach (the ``rate`` setting, resolved).
+    fit_info_ : dict
+        Matching loss, iterations, timings (not saved).
+    """
+
+    _state_attributes: ClassVar[tuple[str, ...]] = (
+        "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
+        "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
+        "margin_")
+
+    def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
+                 n_path_points: int = 200, max_iter: int = 500, ridge: float = 1e-4,
+                 speed_radius: float = 0.1, speed_ridge: float = 1e-3,
+                 rate: float | str = "auto", random_state: int | None = 0) -> None:
+        self.n_layers = n_layers
+        self.n_features = n_features
+        self.bandwidth = bandwidth
+        self.n_path_points = n_path_points
+        self.max_iter = max_iter
+        self.ridge = ridge
+        self.speed_radius = speed_radius
+        self.speed_ridge = speed_ridge
+        self.rate = rate
+        self.random_state = random_state
+
+    @property
+    def n_components_(self) -> int:
+        """Number of coupling layers."""
+        check_is_fitted(self, self._state_attributes)
+        return int(len(self.conditioners_))
+
+    # -- learning ----------------------------------------------------------------------------
+    def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
+             demos: Demonstrations | None) -> None:
+        n_layers = check_positive_int(self.n_layers, "n_layers")
+        n_features = check_positive_int(self.n_features, "n_features")
+        n_path = check_positive_int(self.n_path_points, "n_path_points", minimum=2)
+        max_iter = check_positive_int(self.max_iter, "max_iter")
+        bandwidth = check_positive_float(self.bandwidth, "bandwidth")
+        ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
+        radius = check_positive_float(self.speed_radius, "speed_radius")
+        speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
+        if isinstance(self.rate, str):
+            check_option(self.rate, "rate", ("auto",))
+        else:
+            check_positive_float(self.rate, "rate")
+        rng = check_random_state(self.random_state)
+        if demos is None:
+            raise DataError(
+                "DiffeoDS matches whole demonstrated paths, so it needs Demonstrations, not "
+                "stacked (X, X_dot) arrays; build them with Demonstrations.from_arrays("
+                "positions, dt=..., attractor=...).")
+        check_convergent_data(X, X_dot, attractor, demos)
+        t0 = time.perf_counter()
+        T = demos.longest_duration
+        margin = (duration_margin(X, X_dot, attractor, demos) if self.rate == "auto"
+                  else float(self.rate))
+        d = X.shape[1]
+        scale = float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
+        path = (mean_path(demos.positions, demos.times, n_path) - attractor) / scale
+        targets = line_targets(path, np.zeros(d))
+        maps = random_couplings(d, n_layers, n_features, bandwidth, rng)
+        if d > 1:
+            maps, info = fit_couplings(path, targets, maps, ridge=ridge, max_iter=max_iter)
+        else:   # one coordinate has nothing to condition on: φ stays the identity
+            info = {"loss": 1.0, "n_iter": 0, "status": "one-dimensional data: φ = identity"}
+        t1 = time.perf_counter()
+        gain = 1.0 / T
+        U = (X - attractor) / scale
+        z_star = coupling_forward(np.zeros((1, d)), maps)[0][0]
+        unit = pullback_velocity(U, maps, z_star, gain) * scale
+        speed, unit_speed = np.linalg.norm(X_dot, axis=1), np.linalg.norm(unit, axis=1)
+        moving = (speed > 1e-3 * speed.max()) & (unit_speed > 0)
+        ratio = speed[moving] / unit_speed[moving]
+        centers = cover_centers(U[moving], 0.5 * radius)
+        eta, offset = fit_speed(U[moving], ratio, centers, radius, ridge=speed_ridge,
+                                weights=speed[moving] ** 2, floor=margin / (2.0 * gain))
+        self.attractor_ = np.asarray(attractor, dtype=float)
+        self.scale_ = scale
+        self.conditioners_ = np.asarray(maps.conditioners, dtype=float)
+        self.frequencies_ = maps.frequencies
+        self.phases_ = maps.phases
+        self.weights_ = maps.weights
+        self.gain_ = float(gain)
+        self.speed_centers_ = centers
+        self.speed_radius_ = float(radius)
+        self.speed_weights_ = eta
+        self.speed_offset_ = float(offset)
+        self.margin_ = float(margin)
+        self._after_load()
+        self.fit_info_ = {"matching_loss": info["loss"], "n_iter": info["n_iter"],
+                          "status": info["status"], "matching_time_s": t1 - t0,
+                          "speed_time_s": time.perf_counter() - t1}
+
+    # -- queries -----------------------------------------------------------------------------
+    def _maps(self) -> CouplingMaps:
+        return CouplingMaps(self.conditioners_.astype(int), self.frequencies_, self.phases_,
+                            self.weights_)
+
+    def _after_load(self) -> None:
+        self._cached_maps = self._maps()
+        d = len(self.attractor_)
+        self._latent_target = coupling_forward(np.zeros((1, d)), self._cached_maps)[0][0]
+
+    def _predict(self, X: np.ndarray) -> np.ndarray:
+        out = np.empty_like(X)
+        for start in range(0, len(X), CHUNK):
+            U = (X[start:start + CHUNK] - self.attractor_) / self.scale_
+            s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
+                            self.speed_offset_)
+            out[start:start + CHUNK] = self.scale_ * pullback_velocity(
+                U, self._cached_maps, self._latent_target, self.gain_, s)
+        return out
+
+    def transform(self, X: Any) -> np.ndarray:
+        """Latent coordinates z = φ((x − x*)/ℓ), shape of ``X``."""
+        check_is_fitted(self, self._state_attributes)
+        pts, single = as_points(X, "X", self.attractor_.shape[0])
+        Z = coupling_forward((pts - self.attractor_) / self.scale_, self._cached_maps)[0]
+        return Z[0] if single else Z
+
+    def lyapunov(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
+        """V(x) = ‖φ(u) − φ(0)‖² and V̇(x) = −2a s(u) V(x) at points (n, d); each (n,)."""
+        check_is_fitted(self, self._state_attributes)
+        pts, _ = as_points(X, "X", self.attractor_.shape[0])
+        return self._lyapunov_value(pts), self._lyapunov_rate(pts)
+
+    def _lyapunov_value(self, X: np.ndarray) -> np.ndarray:
+        Z = coupling_forward((X - self.attractor_) / self.scale_, self._cached_maps)[0]
+        E = Z - self._latent_target
+        return np.einsum("nd,nd->n", E, E)
+
+    def _lyapunov_rate(self, X: np.ndarray) -> np.ndarray:
+        U = (X - self.attractor_) / self.scale_
+        s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
+                        self.speed_offset_)
+        return -2.0 * self.gain_ * s * self._lyapunov_value(X)
+
+    # -- certificate -------------------------------------------------------------------------
+    def stability_certificate(self) -> StabilityCertificate:
+        """The diffeomorphism and rate argument of :mod:`stableds.math.diffeo`, recomputed.
+
+        Holds when the stored layers are coupling layers (triangular, so φ is a global
+        diffeomorphism with det J_φ = 1), the latent gain a and the scale ℓ are positive,
+        and the rate λ = 2a s_min (s_min the certain lower bound of the speed factor) is at
+        least ``margin_``. ``min_eig_P`` is c = 1/(ℓ Lip(φ⁻¹))², with V ≥ c‖x − x*‖².
+        """
+        check_is_fitted(self, self._state_attributes)
+        why = []
+        structure = coupling_structure_error(self._maps())
+        if structure is not None:
+            why.append(structure)
+        if not (self.gain_ > 0 and self.scale_ > 0 and self.speed_radius_ > 0):
+            why.append(f"gain a = {self.gain_:.3g}, scale ℓ = {self.scale_:.3g} and speed "
+                       f"radius {self.speed_radius_:.3g} must be positive")
+        s_min = speed_lower_bound(self.speed_centers_, self.speed_radius_,
+                                  self.speed_weights_, self.speed_offset_)
+        rate = 2.0 * self.gain_ * s_min if not why else float("nan")
+        if not why and not rate >= self.margin_ * (1.0 - 1e-9):
+            why.append(f"the guaranteed rate 2a·s_min = {rate:.4g} is below the required "
+                       f"{self.margin_:.4g} 1/s")
+        lip = inverse_lipschitz_bound(self._maps()) if structure is None else float("inf")
+        c = 1.0 / (self.scale_ * lip) ** 2 if np.isfinite(lip) and self.scale_ > 0 else 0.0
+        lyap = "V(x) = ‖φ((x - x*)/ℓ) - φ(0)‖²"
+        holds = not why
+        if holds:
+            msg = (f"{lyap} decreases along every trajectory: φ is a composition of "
+                   f"{self.n_components_} coupling layers (a global diffeomorphism, det J = 1) "
+                   f"and V̇ = -2a·s(x)·V ≤ -{rate:.4g}·V; V decays at rate ≥ {rate:.4g} 1/s.")
+        else:
+            msg = "Certificate fails: " + "; ".join(why) + "."
+        return StabilityCertificate(
+            kind="diffeo", holds=holds, lyapunov=lyap, P=None, min_eig_P=c,
+            max_eigs=np.array([-rate]) if np.isfinite(rate) else np.array([np.nan]),
+            margin=float(self.margin_), attractor_residual=0.0, message=msg,
+            details={"n_layers": self.n_components_, "inverse_lipschitz_bound": lip,
+                     "speed_min": s_min, "gain": float(self.gain_)},
+            rate=rate, attractor=np.array(self.attractor_, dtype=float),
+            value=self._lyapunov_value if holds else None)
+
+    # -- file form ---------------------------------------------------------------------------
+    def _check_state(self) -> None:
+        d = state_array(self, "attractor_", ndim=1).shape[0]
+        L = state_array(self, "conditioners_", ndim=1).shape[0]
+        M = state_array(self, "frequencies_", ndim=2).shape[1]
+        state_array(self, "phases_", shape=(L, M))
+        state_array(self, "frequencies_", shape=(L, M))
+        state_array(self, "weights_", shape=(L, M, d))
+        P = state_array(self, "speed_centers_", ndim=2).shape[0]
+        state_array(self, "speed_centers_", shape=(P, d))
+        state_array(self, "speed_weights_", shape=(P,))
+        for name in ("scale_", "gain_", "speed_radius_", "speed_offset_", "margin_"):
+            setattr(self, name, float(state_array(self, name, shape=())))
+        error = coupling_structure_error(self._maps_unchecked())
+        if error is not None:
+            raise ModelFileError(f"DiffeoDS layers are inconsistent: {error}. The file was "
+                                 "edited or is corrupted; re-create it with 'stableds fit'.")
+
+    def _maps_unchecked(self) -> CouplingMaps:
+        k = np.asarray(self.conditioners_, dtype=float)
+        if np.any(k != np.round(k)):
+            raise ModelFileError("DiffeoDS field 'conditioners_' must hold integers; got "
+                                 f"{k.tolist()}.")
+        return CouplingMaps(k.astype(int), self.frequencies_, self.phases_, self.weights_)

@@ -1,0 +1,390 @@
+"""A global diffeomorphism of ℝᵈ from additive coupling layers, and a DS pulled back through it.
+
+The map
+-------
+φ = c_L ∘ … ∘ c_1 acts on normalized coordinates u = (x − x*) / ℓ. Layer l conditions on one
+coordinate k = k_l and shifts all the others by a smooth function of it (an additive coupling
+layer, Dinh, Krueger & Bengio 2015, "NICE: Non-linear Independent Components Estimation",
+ICLR workshop; with random-Fourier-feature conditioners as in Rana et al. 2020,
+"Euclideanizing Flows: Diffeomorphic Reduction for Learning Stable Dynamical Systems", L4DC,
+after Rahimi & Recht 2007, "Random Features for Large-Scale Kernel Machines", NeurIPS):
+
+    c_l(u) = u + t_l(u_k),   t_l(s) = √(2/M) Σ_m θ_lm cos(ω_lm s + β_lm),   (θ_lm)_k = 0.
+
+Why φ is a global diffeomorphism of ℝᵈ onto ℝᵈ: c_l leaves u_k unchanged, so it has the
+explicit inverse c_l⁻¹(y) = y − t_l(y_k), defined on all of ℝᵈ; both are C^∞, and
+J_{c_l} = I + t_l'(u_k) e_kᵀ is unit triangular (t_l' has a zero k-th entry), so det J = 1
+everywhere. A composition of such maps is a C^∞ diffeomorphism with det J_φ = 1, whatever the
+weights θ: invertibility holds by construction, and the certificate checks only that the stored
+parameters have this structure (the k-th column of every θ_l is zero, all finite). Since
+‖t_l'‖ ≤ b_l = √(2/M) Σ_m |ω_lm| ‖θ_lm‖ (a closed form of the parameters),
+‖J_{c_l}⁻¹‖ = ‖I − t_l' e_kᵀ‖ ≤ 1 + b_l and Lip(φ⁻¹) ≤ Π_l (1 + b_l).
+
+The dynamical system
+--------------------
+f(x) = ℓ s(u) J_φ(u)⁻¹ g(φ(u)), g(z) = −a (z − z*), z* = φ(0), a > 0, and a speed factor
+s(u) = exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) > 0 (ρ Wendland's compactly supported C² function,
+Wendland 1995, "Piecewise polynomial, positive definite and compactly supported radial
+functions of minimal degree", Advances in Computational Mathematics). The trajectories of f
+are φ⁻¹ of the straight lines of g to z*, run through at the speed set by s. V(x) =
+‖φ(u) − z*‖² is a Lyapunov function with V̇ = 2(z − z*)ᵀ J_φ u̇ = −2a s(u) V ≤ −λ V,
+λ = 2a s_min, s_min a certain lower bound of s (:func:`speed_lower_bound`); V is radially
+unbounded since ‖u‖ ≤ Lip(φ⁻¹)‖φ(u) − z*‖, so x* is globally exponentially stable and
+V ≥ ‖x − x*‖² / (ℓ Lip(φ⁻¹))² (the constant :func:`distance_constant` used by the time bound).
+
+Matching
+--------
+φ is fitted as Perrin & Schlehuber-Caissier 2016 ("Fast diffeomorphic matching to learn
+globally asymptotically stable nonlinear dynamical systems", Systems & Control Letters) fit
+theirs: the demonstrations' mean path is matched onto a straight line ending at the
+attractor, each point at its remaining arc length (:func:`line_targets`, an isometric
+unrolling, so φ need not stretch the curve), by L-BFGS on the squared distance with the
+analytic gradient of :func:`matching_loss`; then s is fitted by ridge least squares of the
+log speed ratio (:func:`fit_speed`). Neumann & Steil 2015 ("Learning robot motions with
+stable dynamical systems under diffeomorphic transformations", Robotics and Autonomous
+Systems) learn the same kind of pull-back of a stable latent system.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "wendland",
+    "CouplingMaps",
+    "random_couplings",
+    "coupling_forward",
+    "coupling_inverse",
+    "coupling_structure_error",
+    "layer_slope_bounds",
+    "inverse_lipschitz_bound",
+    "matching_loss",
+    "fit_couplings",
+    "pullback_velocity",
+    "speed_field",
+    "speed_lower_bound",
+    "fit_speed",
+    "cover_centers",
+    "mean_path",
+    "line_targets",
+]
+
+
+def wendland(u: np.ndarray) -> np.ndarray:
+    """ρ(u) = (1 − u)⁴(4u + 1) for 0 ≤ u < 1, 0 for u ≥ 1 (values in [0, 1], ρ(0) = 1)."""
+    s = np.maximum(1.0 - u, 0.0)
+    s2 = s * s
+    return s2 * s2 * (4.0 * u + 1.0)
+
+
+@dataclass(frozen=True)
+class CouplingMaps:
+    """Parameters of φ: L additive coupling layers with M random features each.
+
+    Attributes
+    ----------
+    conditioners : ndarray (L,) of int
+        The coordinate k_l each layer conditions on.
+    frequencies : ndarray (L, M)
+    phases : ndarray (L, M)
+    weights : ndarray (L, M, d)
+        θ_l; column k_l of each θ_l is zero.
+    """
+
+    conditioners: np.ndarray
+    frequencies: np.ndarray
+    phases: np.ndarray
+    weights: np.ndarray
+
+
+def random_couplings(n_dims: int, n_layers: int, n_features: int, bandwidth: float,
+                     rng: np.random.Generator) -> CouplingMaps:
+    """Layers conditioning on coordinates 0, 1, …, d − 1 in turn, with frequencies
+    ω ~ N(0, 1/bandwidth²) and phases β ~ U[0, 2π) (a Gaussian kernel of that length scale),
+    and zero weights (φ = identity)."""
+    return CouplingMaps(
+        conditioners=np.arange(n_layers) % n_dims,
+        frequencies=rng.normal(size=(n_layers, n_features)) / bandwidth,
+        phases=rng.uniform(0.0, 2.0 * np.pi, size=(n_layers, n_features)),
+        weights=np.zeros((n_layers, n_features, n_dims)),
+    )
+
+
+def _features(s: np.ndarray, omega: np.ndarray, phase: np.ndarray, derivative: bool = False
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+    """√(2/M) cos(ω s + β) (n, M) and, optionally, its derivative in s."""
+    c0 = np.sqrt(2.0 / omega.shape[0])
+    arg = np.multiply.outer(s, omega) + phase
+    F = c0 * np.cos(arg)
+    dF = -c0 * np.sin(arg) * omega if derivative else None
+    return F, dF
+
+
+def coupling_forward(U: np.ndarray, maps: CouplingMaps, *, jacobian: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """φ(u) and, optionally, J_φ(u) for points (n, d).
+
+    Returns
+    -------
+    Z : ndarray (n, d)
+    J : ndarray (n, d, d) or None
+    """
+    Y = np.array(U, dtype=float)
+    n, d = Y.shape
+    J = np.broadcast_to(np.eye(d), (n, d, d)).copy() if jacobian else None
+    for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
+                                      maps.weights, strict=True):
+        F, dF = _features(Y[:, k], omega, phase, derivative=jacobian)
+        if jacobian:
+            # J ← (I + t' e_kᵀ) J = J + t' (row k of J)
+            J += (dF @ theta)[:, :, None] * J[:, k][:, None, :]
+        Y += F @ theta
+    return Y, J
+
+
+def coupling_inverse(Z: np.ndarray, maps: CouplingMaps) -> np.ndarray:
+    """φ⁻¹(z) for points (n, d): the layers undone in reverse order, y − t_l(y_k)."""
+    Y = np.array(Z, dtype=float)
+    for k, omega, phase, theta in reversed(list(zip(
+            maps.conditioners, maps.frequencies, maps.phases, maps.weights, strict=True))):
+        Y -= _features(Y[:, k], omega, phase)[0] @ theta
+    return Y
+
+
+def coupling_structure_error(maps: CouplingMaps) -> str | None:
+    """Why the parameters do not define a composition of coupling layers, or None.
+
+    Checks shapes, finite values, conditioners in [0, d) and the zero k_l-th column of every
+    θ_l (without it a layer is no longer triangular and may not be invertible).
+    """
+    th = np.asarray(maps.weights)
+    if th.ndim != 3:
+        return f"weights must have shape (L, M, d); got {th.shape}"
+    L, M, d = th.shape
+    k = np.asarray(maps.conditioners)
+    for name, arr, shape in (("conditioners", k, (L,)), ("frequencies", maps.frequencies, (L, M)),
+                             ("phases", maps.phases, (L, M))):
+        if np.shape(arr) != shape:
+            return f"{name} must have shape {shape}; got {np.shape(arr)}"
+    for name, arr in (("weights", th), ("frequencies", maps.frequencies),
+                      ("phases", maps.phases)):
+        if not np.all(np.isfinite(arr)):
+            return f"{name} holds NaN or infinite values"
+    if L and (np.any(k != np.round(k)) or k.min() < 0 or k.max() >= d):
+        return f"conditioners must be integers in [0, {d}); got {k.tolist()}"
+    k = k.astype(int)
+    bad = [int(l_) for l_ in range(L) if np.any(th[l_, :, k[l_]] != 0.0)]
+    if bad:
+        return (f"layers {bad} shift the coordinate they condition on (their weights' column "
+                "k_l is not zero), so they are not coupling layers")
+    return None
+
+
+def layer_slope_bounds(maps: CouplingMaps) -> np.ndarray:
+    """b_l = √(2/M) Σ_m |ω_lm| ‖θ_lm‖ ≥ sup ‖t_l'‖, shape (L,)."""
+    M = maps.frequencies.shape[1] if maps.frequencies.ndim == 2 else 1
+    return np.sqrt(2.0 / M) * np.einsum(
+        "lm,lm->l", np.abs(maps.frequencies), np.linalg.norm(maps.weights, axis=2))
+
+
+def inverse_lipschitz_bound(maps: CouplingMaps) -> float:
+    """Lip(φ⁻¹) ≤ Π_l (1 + b_l) (module notes)."""
+    return float(np.exp(np.sum(np.log1p(layer_slope_bounds(maps)))))
+
+
+def matching_loss(maps: CouplingMaps, U: np.ndarray, targets: np.ndarray, ridge: float
+                  ) -> tuple[float, np.ndarray]:
+    """½Σ‖φ(u_n) − q_n‖² + ½ ridge ‖θ‖² and its gradient in θ (L, M, d), by back-propagation.
+
+    With y^l the input of layer l and λ = ∂loss/∂y^{l+1}: ∂loss/∂θ_l = F_l(y^l_k)ᵀ λ, and
+    ∂loss/∂y^l = λ + e_k (F_l'(y^l_k) θ_l λ) (the shift depends on y^l_k only).
+    """
+    Y = np.array(U, dtype=float)
+    inputs = []
+    for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
+                                      maps.weights, strict=True):
+        inputs.append(Y[:, k].copy())
+        Y += _features(Y[:, k], omega, phase)[0] @ theta
+    R = Y - targets
+    th = maps.weights
+    loss = 0.5 * float(np.sum(R * R)) + 0.5 * ridge * float(np.sum(th * th))
+    lam = R
+    grad = np.empty_like(th)
+    for layer in range(len(inputs) - 1, -1, -1):
+        k = maps.conditioners[layer]
+        F, dF = _features(inputs[layer], maps.frequencies[layer], maps.phases[layer],
+                          derivative=True)
+        grad[layer] = F.T @ lam
+        lam[:, k] += np.einsum("nm,nm->n", dF, lam @ th[layer].T)
+    grad += ridge * th
+    for layer, k in enumerate(maps.conditioners):
+        grad[layer, :, k] = 0.0
+    return loss, grad
+
+
+def fit_couplings(U: np.ndarray, targets: np.ndarray, maps: CouplingMaps, *, ridge: float,
+                  max_iter: int, tol: float = 1e-10) -> tuple[CouplingMaps, dict]:
+    """θ minimizing :func:`matching_loss` by L-BFGS-B (scipy) from ``maps.weights``.
+
+    Returns
+    -------
+    maps : CouplingMaps
+        With the fitted weights.
+    info : dict
+        ``loss`` (final, relative to the loss of φ = identity), ``n_iter``, ``status``.
+    """
+    from scipy.optimize import minimize
+
+    shape = maps.weights.shape
+    base = 0.5 * float(np.sum((U - targets) ** 2)) or 1.0
+
+    def fun(flat: np.ndarray) -> tuple[float, np.ndarray]:
+        m = CouplingMaps(maps.conditioners, maps.frequencies, maps.phases,
+                         flat.reshape(shape))
+        loss, grad = matching_loss(m, U, targets, ridge)
+        return loss / base, grad.ravel() / base
+
+    res = minimize(fun, maps.weights.ravel(), jac=True, method="L-BFGS-B",
+                   options={"maxiter": int(max_iter), "ftol": tol, "gtol": 1e-12})
+    theta = res.x.reshape(shape).copy()
+    for layer, k in enumerate(maps.conditioners):
+        theta[layer, :, k] = 0.0
+    fitted = CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, theta)
+    return fitted, {"loss": float(res.fun), "n_iter": int(res.nit), "status": str(res.message)}
+
+
+def pullback_velocity(U: np.ndarray, maps: CouplingMaps, latent_target: np.ndarray,
+                      gain: float, speed: np.ndarray | None = None) -> np.ndarray:
+    """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) for normalized points (n, d).
+
+    Parameters
+    ----------
+    U : ndarray (n, d)
+    maps : CouplingMaps
+    latent_target : ndarray (d,)
+        z* = φ(0).
+    gain : float
+        a > 0.
+    speed : ndarray (n,), optional
+        s(u) > 0 at the points (:func:`speed_field`); 1 when omitted.
+    """
+    Z, J = coupling_forward(U, maps, jacobian=True)
+    g = -gain * (Z - latent_target)
+    if speed is not None:
+        g *= speed[:, None]
+    return np.linalg.solve(J, g[:, :, None])[:, :, 0]
+
+
+def _speed_features(U: np.ndarray, centers: np.ndarray, radius: float) -> np.ndarray:
+    diff = U[:, None, :] - centers[None, :, :]
+    return wendland(np.sqrt(np.einsum("nmd,nmd->nm", diff, diff)) / radius)
+
+
+def speed_field(U: np.ndarray, centers: np.ndarray, radius: float, weights: np.ndarray,
+                offset: float) -> np.ndarray:
+    """s(u) = exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) for points (n, d), shape (n,).
+
+    A positive scalar factor changes how fast the trajectories are run through, not where
+    they go, and keeps V̇ = −2a s(u) V ≤ −2a s_min V (:func:`speed_lower_bound`).
+    """
+    return np.exp(offset + _speed_features(U, centers, radius) @ weights)
+
+
+def speed_lower_bound(centers: np.ndarray, radius: float, weights: np.ndarray,
+                      offset: float) -> float:
+    """A certain lower bound of :func:`speed_field` over ℝᵈ.
+
+    At any u only the bumps whose ball contains u contribute, and each of them meets the ball
+    of any one of them, m; since 0 ≤ ρ ≤ 1, Σ_j η_j ρ_j(u) ≥ min_m Σ_{j : ball j meets
+    ball m} min(η_j, 0); outside every ball the sum is 0.
+    """
+    eta = np.asarray(weights, dtype=float)
+    if len(eta) == 0:
+        return float(np.exp(offset))
+    C = np.asarray(centers, dtype=float)
+    dist = np.linalg.norm(C[:, None, :] - C[None, :, :], axis=2)
+    neg = (dist < 2.0 * radius) @ np.minimum(eta, 0.0)
+    return float(np.exp(offset + min(0.0, float(neg.min()))))
+
+
+def fit_speed(U: np.ndarray, ratio: np.ndarray, centers: np.ndarray, radius: float, *,
+              ridge: float, weights: np.ndarray | None = None, floor: float = 0.0
+              ) -> tuple[np.ndarray, float]:
+    """Weighted ridge least squares of log s(u_n) ≈ log ratio_n: weights η (M,) and offset σ₀.
+
+    With ``weights`` w_n = ‖ẋ_n‖², the squared log error approximates the squared velocity
+    error (‖ẋ‖ Δlog s), so the fast parts of the demonstrations count most.
+
+    When the certain lower bound of s falls below ``floor`` (> 0), the negative weights are
+    shrunk (and σ₀ raised if needed) until it meets it.
+
+    Parameters
+    ----------
+    U : ndarray (N, d)
+    ratio : ndarray (N,), > 0
+        Wanted speed factor at each point (demonstrated speed over the unit-speed model's).
+    centers : ndarray (M, d)
+    radius : float
+    ridge : float
+        Penalty on ‖η‖² relative to the mean squared feature.
+    weights : ndarray (N,), optional
+        Non-negative sample weights (uniform when omitted).
+    floor : float, default 0
+    """
+    F = _speed_features(U, centers, radius)
+    y = np.log(ratio)
+    w = np.ones(len(y)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    mu, ym = w @ F, float(w @ y)
+    Fc, yc = F - mu, y - ym
+    G = Fc.T @ (w[:, None] * Fc)
+    lam = ridge * max(float(np.trace(G)) / max(len(G), 1), 1e-12)
+    eta = np.linalg.solve(G + lam * np.eye(len(G)), Fc.T @ (w * yc))
+    offset = float(ym - mu @ eta)
+    if floor > 0:
+        log_floor = float(np.log(floor))
+        offset = max(offset, log_floor)
+        low = np.log(speed_lower_bound(centers, radius, eta, offset))
+        if low < log_floor:
+            # The bound is linear in the negative weights: scale them onto the floor.
+            scale = (offset - log_floor) / (offset - low)
+            eta = np.where(eta < 0, eta * scale, eta)
+    return eta, offset
+
+
+def cover_centers(X: np.ndarray, spacing: float) -> np.ndarray:
+    """Points of X such that every point of X lies within ``spacing`` of one (farthest-point
+    order from X[0]), shape (M, d)."""
+    centers = [X[0]]
+    d2 = np.einsum("nd,nd->n", X - X[0], X - X[0])
+    while True:
+        far = int(np.argmax(d2))
+        if d2[far] <= spacing * spacing:
+            return np.array(centers)
+        centers.append(X[far])
+        d2 = np.minimum(d2, np.einsum("nd,nd->n", X - X[far], X - X[far]))
+
+
+def mean_path(positions: list[np.ndarray], times: list[np.ndarray], n_points: int
+              ) -> np.ndarray:
+    """The demonstrations averaged at equal fractions of their durations, shape (n_points, d)."""
+    u = np.linspace(0.0, 1.0, n_points)
+    paths = []
+    for p, t in zip(positions, times, strict=True):
+        frac = (t - t[0]) / (t[-1] - t[0])
+        paths.append(np.column_stack([np.interp(u, frac, p[:, i]) for i in range(p.shape[1])]))
+    return np.mean(paths, axis=0)
+
+
+def line_targets(path: np.ndarray, attractor: np.ndarray) -> np.ndarray:
+    """Where the matching takes each point of a path (n, d): the straight line from the
+    attractor towards the path's start, each point at its remaining arc length (the path
+    unrolled without stretching), shape (n, d)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    remaining = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+    start = path[0] - attractor
+    norm = float(np.linalg.norm(start))
+    direction = start / norm if norm > 0 else np.eye(len(attractor))[0]
+    return attractor + remaining[:, None] * direction
