@@ -169,7 +169,8 @@ class DiffeoDS(DynamicalSystem):
         ratio = speed[moving] / unit_speed[moving]
         centers = cover_centers(U[moving], 0.5 * radius)
         eta, offset = fit_speed(U[moving], ratio, centers, radius, ridge=speed_ridge,
-                                weights=speed[moving] ** 2, floor=margin / (2.0 * gain))
+                                weights=speed[moving] ** 2,
+                                floor=(1.0 + 1e-9) * margin / (2.0 * gain))
         self.attractor_ = np.asarray(attractor, dtype=float)
         self.scale_ = scale
         self.conditioners_ = np.asarray(maps.conditioners, dtype=float)

@@ -1,0 +1,227 @@
+"""DiffeoDS and the coupling-layer diffeomorphism of stableds.math.diffeo."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stableds import Demonstrations, DiffeoDS, load, rollout, save
+from stableds.exceptions import DataError, ModelFileError
+from stableds.math import diffeo as D
+from stableds.methods import make_model
+
+SMALL = {"n_layers": 4, "n_features": 16, "max_iter": 80}
+
+
+def _maps(seed: int, d: int = 2, L: int = 5, M: int = 12, scale: float = 0.5):
+    rng = np.random.default_rng(seed)
+    maps = D.random_couplings(d, L, M, 0.7, rng)
+    theta = rng.normal(size=maps.weights.shape) * scale
+    for layer, k in enumerate(maps.conditioners):
+        theta[layer, :, k] = 0.0
+    return D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, theta)
+
+
+def _turning_demos(d: int = 2, n_demos: int = 3) -> Demonstrations:
+    """Arcs that turn 200° around the attractor at the origin (no quadratic V fits them)."""
+    t = np.linspace(0.0, 1.0, 120)
+    pos = []
+    for m in range(n_demos):
+        radius = (10.0 + m) * (1.0 - t) ** 1.5
+        angle = np.pi * (0.2 + 1.1 * t)
+        p = np.zeros((len(t), d))
+        p[:, 0], p[:, 1] = radius * np.cos(angle), radius * np.sin(angle)
+        if d > 2:
+            p[:, 2] = 3.0 * np.sin(np.pi * t) * (1.0 - t)
+        pos.append(p)
+    return Demonstrations.from_arrays(pos, dt=0.02, attractor=np.zeros(d))
+
+
+@pytest.fixture(scope="module")
+def model() -> DiffeoDS:
+    return DiffeoDS(**SMALL).fit(_turning_demos())
+
+
+# -- the map ------------------------------------------------------------------------------------
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), d=st.integers(1, 4), spread=st.floats(0.1, 100.0))
+def test_coupling_inverse_undoes_forward_at_random_points(seed, d, spread):
+    maps = _maps(seed, d=d, scale=2.0)
+    U = np.random.default_rng(seed + 1).normal(size=(50, d)) * spread
+    Z, J = D.coupling_forward(U, maps, jacobian=True)
+    assert np.allclose(D.coupling_inverse(Z, maps), U, atol=1e-9 * max(1.0, spread))
+    assert np.allclose(np.linalg.det(J), 1.0)   # unit triangular layers: det J = 1
+
+
+def test_jacobian_matches_finite_differences():
+    maps = _maps(3, d=3)
+    U = np.random.default_rng(0).normal(size=(20, 3))
+    _, J = D.coupling_forward(U, maps, jacobian=True)
+    h = 1e-6
+    cols = [(D.coupling_forward(U + h * e, maps)[0] - D.coupling_forward(U - h * e, maps)[0])
+            / (2 * h) for e in np.eye(3)]
+    assert np.allclose(J, np.stack(cols, axis=2), atol=1e-6)
+
+
+def test_matching_gradient_matches_finite_differences():
+    maps = _maps(5, d=2, L=3, M=6)
+    rng = np.random.default_rng(1)
+    U, Q = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    _, grad = D.matching_loss(maps, U, Q, ridge=1e-2)
+    num = np.zeros_like(grad)
+    for idx in np.ndindex(grad.shape):
+        if idx[2] == maps.conditioners[idx[0]]:
+            continue
+        for sign in (1, -1):
+            th = maps.weights.copy()
+            th[idx] += sign * 1e-6
+            m = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, th)
+            num[idx] += sign * D.matching_loss(m, U, Q, ridge=1e-2)[0] / 2e-6
+    assert np.allclose(grad, num, rtol=1e-5, atol=1e-6)
+
+
+def test_inverse_lipschitz_bound_holds():
+    maps = _maps(8, d=2, scale=1.0)
+    bound = D.inverse_lipschitz_bound(maps)
+    rng = np.random.default_rng(2)
+    Z1, Z2 = rng.normal(size=(2000, 2)) * 3, rng.normal(size=(2000, 2)) * 3
+    ratio = (np.linalg.norm(D.coupling_inverse(Z1, maps) - D.coupling_inverse(Z2, maps), axis=1)
+             / np.linalg.norm(Z1 - Z2, axis=1))
+    assert 1.0 <= bound and ratio.max() <= bound
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_speed_lower_bound_holds_everywhere(seed):
+    rng = np.random.default_rng(seed)
+    centers = rng.normal(size=(15, 2))
+    eta, offset = rng.normal(size=15) * 2, float(rng.normal())
+    low = D.speed_lower_bound(centers, 0.8, eta, offset)
+    pts = rng.normal(size=(5000, 2)) * 1.5
+    assert D.speed_field(pts, centers, 0.8, eta, offset).min() >= low * (1 - 1e-12)
+
+
+def test_speed_floor_is_met():
+    rng = np.random.default_rng(0)
+    U = rng.normal(size=(300, 2))
+    ratio = np.exp(3 * np.sin(4 * U[:, 0]))
+    centers = D.cover_centers(U, 0.2)
+    eta, offset = D.fit_speed(U, ratio, centers, 0.4, ridge=1e-6, floor=0.5)
+    assert D.speed_lower_bound(centers, 0.4, eta, offset) >= 0.5 * (1 - 1e-9)
+    free, _ = D.fit_speed(U, ratio, centers, 0.4, ridge=1e-6)
+    assert D.speed_lower_bound(centers, 0.4, free, _) < 0.5   # the floor did bind
+
+
+# -- the model ----------------------------------------------------------------------------------
+def test_fits_a_turning_motion_and_certifies_it(model):
+    demos = _turning_demos()
+    cert = model.stability_certificate()
+    assert cert.holds and cert.kind == "diffeo" and cert.rate >= model.margin_
+    pred = model.predict(demos.X)
+    cos = np.sum(pred * demos.X_dot, axis=1) / (
+        np.linalg.norm(pred, axis=1) * np.linalg.norm(demos.X_dot, axis=1) + 1e-300)
+    assert np.median(cos) > 0.95
+    assert np.allclose(model.predict(np.zeros(2)), 0.0, atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(direction=st.floats(0, 2 * np.pi), distance=st.floats(30.0, 1e4))
+def test_v_decreases_far_outside_the_data(model, direction, distance):
+    x = distance * np.array([np.cos(direction), np.sin(direction)])
+    f = model.predict(x)
+    V = lambda p: model.lyapunov(p[None, :])[0][0]  # noqa: E731
+    h = 1e-6 * distance / max(np.linalg.norm(f), 1e-300)
+    v_dot = (V(x + h * f) - V(x - h * f)) / (2 * h)   # independent of the closed form
+    assert v_dot < 0
+    rate = -v_dot / V(x)
+    assert rate >= model.stability_certificate().rate * (1 - 1e-4)
+
+
+def test_rollouts_arrive_within_the_certificate_bound(model):
+    cert = model.stability_certificate()
+    starts = np.array([[12.0, 3.0], [-15.0, 8.0], [40.0, -40.0], [0.5, -9.0]])
+    tol = 0.05
+    bound = cert.time_to_reach(starts, tol)
+    assert np.all(np.isfinite(bound))
+    res = rollout(model, starts, dt=0.01, tol=tol, max_steps=200_000, method="rk4")
+    for traj, b in zip(res, bound, strict=True):
+        dist = np.linalg.norm(traj.positions - model.attractor_, axis=1)
+        arrived = np.flatnonzero(dist <= tol)
+        assert len(arrived), "the rollout never reached the tolerance"
+        assert traj.times[arrived[0]] <= b
+
+
+def test_model_file_round_trip_and_tampered_files(model, tmp_path):
+    path = tmp_path / "m.json"
+    save(model, path)
+    back = load(path)
+    X = np.random.default_rng(0).normal(size=(30, 2)) * 10
+    assert np.allclose(back.predict(X), model.predict(X))
+    assert back.stability_certificate().rate == pytest.approx(model.stability_certificate().rate)
+    doc = json.loads(path.read_text())
+    state = doc["state"]
+    k = int(state["conditioners_"]["data"][0])
+    state["weights_"]["data"][k] = 0.3          # θ_0[0, k]: layer 0 now shifts its own input
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="not coupling layers"):
+        load(bad)
+    doc = json.loads(path.read_text())
+    eta = doc["state"]["speed_weights_"]["data"]
+    doc["state"]["speed_weights_"]["data"] = [w - 5.0 for w in eta]   # slower than stated
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="certificate"):
+        load(bad)
+    del doc["certificate"]                       # without the summary: loads, but fails
+    bad.write_text(json.dumps(doc))
+    assert not load(bad).stability_certificate().holds
+
+
+def test_three_and_one_dimensional_data():
+    demos3 = _turning_demos(d=3)
+    m3 = DiffeoDS(**SMALL).fit(demos3)
+    assert m3.stability_certificate().holds
+    assert m3.predict(demos3.X).shape == demos3.X.shape
+    t = np.linspace(0, 1, 50)[:, None]
+    demos1 = Demonstrations.from_arrays([5 * (1 - t) ** 2, -4 * (1 - t) ** 2], dt=0.02,
+                                        attractor=np.zeros(1))
+    m1 = DiffeoDS(**SMALL).fit(demos1)
+    assert m1.stability_certificate().holds
+    assert np.all(m1.predict(np.array([[3.0], [-2.0]])) * np.array([[3.0], [-2.0]]) < 0)
+
+
+def test_seeded_and_registered():
+    demos = _turning_demos()
+    a = make_model("diffeo", random_state=1)
+    for k, v in SMALL.items():
+        setattr(a, k, v)
+    b = DiffeoDS(**SMALL, random_state=1)
+    c = DiffeoDS(**SMALL, random_state=2)
+    X = np.random.default_rng(3).normal(size=(10, 2)) * 5
+    pa, pb, pc = (m.fit(demos).predict(X) for m in (a, b, c))
+    assert np.array_equal(pa, pb) and not np.allclose(pa, pc)
+
+
+def test_bad_input_is_refused_clearly():
+    demos = _turning_demos()
+    with pytest.raises(DataError, match="needs Demonstrations"):
+        DiffeoDS().fit(demos.X, demos.X_dot, attractor=np.zeros(2))
+    with pytest.raises(ValueError, match="n_layers must be an integer >= 1"):
+        DiffeoDS(n_layers=0).fit(demos)
+    with pytest.raises(ValueError, match="rate must be one of 'auto'"):
+        DiffeoDS(rate="fast").fit(demos)
+
+
+def test_plot_draws_the_models_own_level_sets(model):
+    pytest.importorskip("matplotlib")
+    from stableds.plotting import _lyapunov_on, plot_model
+
+    pts = np.random.default_rng(0).normal(size=(40, 2)) * 10
+    V, V_dot = _lyapunov_on(model, model.stability_certificate(), pts, model.predict(pts))
+    assert np.allclose(V, model.lyapunov(pts)[0]) and np.all(V_dot < 0)
+    quadratic = np.sum(pts ** 2, axis=1)
+    assert not np.allclose(V / V.max(), quadratic / quadratic.max(), atol=1e-2)   # curved
+    fig = plot_model(model, _turning_demos(), density=20)
+    assert fig.axes[0].collections
