@@ -12,7 +12,7 @@ import timeit
 
 import numpy as np
 
-from stableds import GMRDS, Demonstrations
+from stableds import GMRDS, Demonstrations, DiffeoDS
 from stableds.mixture import fit_gmm
 
 
@@ -46,6 +46,17 @@ def main() -> None:
             single = best_of(lambda: model.predict(x), 20_000)
             batch = best_of(lambda: model.predict(X), 10)
             print(f"{K:>3} {d:>2} {single * 1e6:>12.2f} {args.batch / batch / 1e6:>15.2f}")
+    print()
+    print(f"{'DiffeoDS (issue 15)':<20} {'d':>2} {'single [us]':>12} {'batch [Mpts/s]':>15}")
+    for d in (2, 3):
+        demos = synthetic_demos(d)
+        model = DiffeoDS(max_iter=50).fit(demos)   # the cost depends on the layers, not the fit
+        x = demos.X[17]
+        X = np.random.default_rng(1).normal(size=(args.batch // 10, d)) * 10
+        single = best_of(lambda: model.predict(x), 2_000)
+        batch = best_of(lambda: model.predict(X), 3)
+        print(f"{'12 layers x 64':<20} {d:>2} {single * 1e6:>12.2f} "
+              f"{len(X) / batch / 1e6:>15.3f}")
     print()
     print(f"{'GMM fit':<28} {'time [ms]':>10}")
     for d in (2, 3):

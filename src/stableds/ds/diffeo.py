@@ -36,6 +36,7 @@ from ..math.diffeo import (
     fit_couplings,
     fit_speed,
     inverse_lipschitz_bound,
+    layer_tables,
     line_targets,
     mean_path,
     pullback_velocity,
@@ -194,7 +195,7 @@ class DiffeoDS(DynamicalSystem):
                             self.weights_)
 
     def _after_load(self) -> None:
-        self._cached_maps = self._maps()
+        self._cached_maps = layer_tables(self._maps())
         d = len(self.attractor_)
         self._latent_target = coupling_forward(np.zeros((1, d)), self._cached_maps)[0][0]
 

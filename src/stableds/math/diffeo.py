@@ -55,6 +55,7 @@ __all__ = [
     "wendland",
     "CouplingMaps",
     "random_couplings",
+    "layer_tables",
     "coupling_forward",
     "coupling_inverse",
     "coupling_structure_error",
@@ -122,25 +123,41 @@ def _features(s: np.ndarray, omega: np.ndarray, phase: np.ndarray, derivative: b
     return F, dF
 
 
-def coupling_forward(U: np.ndarray, maps: CouplingMaps, *, jacobian: bool = False
+def layer_tables(maps: CouplingMaps) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray,
+                                                    np.ndarray]]:
+    """Per layer (k, ω, β, √(2/M) θ, −√(2/M) ω θ): t(s) = cos(ω s + β) @ the 4th and
+    t'(s) = sin(ω s + β) @ the 5th, precomputed once for repeated evaluations."""
+    c0 = np.sqrt(2.0 / max(maps.frequencies.shape[-1], 1))
+    return [(int(k), om, ph, c0 * th, -c0 * om[:, None] * th) for k, om, ph, th in zip(
+        maps.conditioners, maps.frequencies, maps.phases, maps.weights, strict=True)]
+
+
+def coupling_forward(U: np.ndarray, maps: CouplingMaps | list, *, jacobian: bool = False
                      ) -> tuple[np.ndarray, np.ndarray | None]:
     """φ(u) and, optionally, J_φ(u) for points (n, d).
+
+    Parameters
+    ----------
+    U : ndarray (n, d)
+    maps : CouplingMaps, or its :func:`layer_tables`
+    jacobian : bool, default False
 
     Returns
     -------
     Z : ndarray (n, d)
     J : ndarray (n, d, d) or None
     """
+    tables = layer_tables(maps) if isinstance(maps, CouplingMaps) else maps
     Y = np.array(U, dtype=float)
     n, d = Y.shape
     J = np.broadcast_to(np.eye(d), (n, d, d)).copy() if jacobian else None
-    for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
-                                      maps.weights, strict=True):
-        F, dF = _features(Y[:, k], omega, phase, derivative=jacobian)
+    for k, omega, phase, shift, slope in tables:
+        arg = np.multiply.outer(Y[:, k], omega)
+        arg += phase
         if jacobian:
             # J ← (I + t' e_kᵀ) J = J + t' (row k of J)
-            J += (dF @ theta)[:, :, None] * J[:, k][:, None, :]
-        Y += F @ theta
+            J += (np.sin(arg) @ slope)[:, :, None] * J[:, k][:, None, :]
+        Y += np.cos(arg) @ shift
     return Y, J
 
 
@@ -255,14 +272,14 @@ def fit_couplings(U: np.ndarray, targets: np.ndarray, maps: CouplingMaps, *, rid
     return fitted, {"loss": float(res.fun), "n_iter": int(res.nit), "status": str(res.message)}
 
 
-def pullback_velocity(U: np.ndarray, maps: CouplingMaps, latent_target: np.ndarray,
+def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: np.ndarray,
                       gain: float, speed: np.ndarray | None = None) -> np.ndarray:
     """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) for normalized points (n, d).
 
     Parameters
     ----------
     U : ndarray (n, d)
-    maps : CouplingMaps
+    maps : CouplingMaps, or its :func:`layer_tables`
     latent_target : ndarray (d,)
         z* = φ(0).
     gain : float
