@@ -225,3 +225,19 @@ def test_plot_draws_the_models_own_level_sets(model):
     assert not np.allclose(V / V.max(), quadratic / quadratic.max(), atol=1e-2)   # curved
     fig = plot_model(model, _turning_demos(), density=20)
     assert fig.axes[0].collections
+
+
+def test_demos_of_different_shapes_are_unrolled_one_by_one():
+    one = _turning_demos()
+    assert DiffeoDS(**SMALL).fit(one).fit_info_["paths"] == "mean"
+    mirrored = [p * np.array([1.0, -1.0]) for p in one.positions]   # the other way round
+    both = Demonstrations.from_arrays([*one.positions, *mirrored], dt=0.02,
+                                      attractor=np.zeros(2))
+    model = DiffeoDS(**SMALL).fit(both)
+    assert model.fit_info_["paths"] == "each" and model.fit_info_["path_spread"] > 0.4
+    pred = model.predict(both.X)
+    cos = np.sum(pred * both.X_dot, axis=1) / (
+        np.linalg.norm(pred, axis=1) * np.linalg.norm(both.X_dot, axis=1) + 1e-300)
+    assert np.median(cos) > 0.9 and model.stability_certificate().holds
+    with pytest.raises(ValueError, match="paths must be one of 'auto', 'mean', 'each'"):
+        DiffeoDS(paths="all").fit(one)

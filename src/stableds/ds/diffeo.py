@@ -38,16 +38,22 @@ from ..math.diffeo import (
     inverse_lipschitz_bound,
     layer_tables,
     line_targets,
-    mean_path,
     pullback_velocity,
     random_couplings,
+    resampled_paths,
     speed_field,
     speed_lower_bound,
 )
 from ..math.lyapunov import StabilityCertificate
 from .base import CHUNK, DynamicalSystem, check_convergent_data, duration_margin, state_array
 
-__all__ = ["DiffeoDS"]
+__all__ = ["DiffeoDS", "PATH_SPREAD"]
+
+#: ``paths="auto"`` unrolls each demo on its own line when one strays farther than this
+#: fraction of the data's bounding-box diagonal from the mean path (at equal fractions of
+#: their durations): demos of different shapes, or from far-apart starts (on LASA the
+#: single-pattern shapes spread 0.07-0.36, the Multi_Models sets 0.43-0.52, thesis3d 0.48).
+PATH_SPREAD = 0.4
 
 
 class DiffeoDS(DynamicalSystem):
@@ -62,8 +68,13 @@ class DiffeoDS(DynamicalSystem):
     bandwidth : float, default 0.7
         Length scale of the features, in units of ℓ (the RMS distance of the data to the
         attractor): smaller follows sharper turns, larger generalizes more smoothly.
+    paths : {"auto", "mean", "each"}, default "auto"
+        What is unrolled onto straight lines: the demonstrations' mean path (one pattern,
+        demos that may cross each other), each demonstration onto its own line (demos of
+        different shapes or from far-apart starts), or ``"auto"``: ``"each"`` when some
+        demo strays more than ``PATH_SPREAD`` of the data's diagonal from the mean path.
     n_path_points : int, default 200
-        Points of the demonstrations' mean path that are matched.
+        Points of each matched path.
     max_iter : int, default 500
         L-BFGS iterations of the matching.
     ridge : float, default 1e-4
@@ -105,12 +116,14 @@ class DiffeoDS(DynamicalSystem):
         "margin_")
 
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
-                 n_path_points: int = 200, max_iter: int = 500, ridge: float = 1e-4,
+                 paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
+                 ridge: float = 1e-4,
                  speed_radius: float = 0.1, speed_ridge: float = 1e-3,
                  rate: float | str = "auto", random_state: int | None = 0) -> None:
         self.n_layers = n_layers
         self.n_features = n_features
         self.bandwidth = bandwidth
+        self.paths = paths
         self.n_path_points = n_path_points
         self.max_iter = max_iter
         self.ridge = ridge
@@ -131,6 +144,7 @@ class DiffeoDS(DynamicalSystem):
         n_layers = check_positive_int(self.n_layers, "n_layers")
         n_features = check_positive_int(self.n_features, "n_features")
         n_path = check_positive_int(self.n_path_points, "n_path_points", minimum=2)
+        check_option(self.paths, "paths", ("auto", "mean", "each"))
         max_iter = check_positive_int(self.max_iter, "max_iter")
         bandwidth = check_positive_float(self.bandwidth, "bandwidth")
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
@@ -153,8 +167,16 @@ class DiffeoDS(DynamicalSystem):
                   else float(self.rate))
         d = X.shape[1]
         scale = float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
-        path = (mean_path(demos.positions, demos.times, n_path) - attractor) / scale
-        targets = line_targets(path, np.zeros(d))
+        each = resampled_paths(demos.positions, demos.times, n_path)
+        mean = each.mean(axis=0)
+        lo, hi = demos.bounding_box()
+        spread = float(np.max(np.linalg.norm(each - mean, axis=2)) / np.linalg.norm(hi - lo))
+        mode = self.paths if self.paths != "auto" else \
+            ("each" if spread > PATH_SPREAD else "mean")
+        chosen = each if mode == "each" else mean[None]
+        path = np.vstack([(p - attractor) / scale for p in chosen])
+        targets = np.vstack([line_targets((p - attractor) / scale, np.zeros(d))
+                             for p in chosen])
         maps = random_couplings(d, n_layers, n_features, bandwidth, rng)
         if d > 1:
             maps, info = fit_couplings(path, targets, maps, ridge=ridge, max_iter=max_iter)
@@ -185,7 +207,8 @@ class DiffeoDS(DynamicalSystem):
         self.speed_offset_ = float(offset)
         self.margin_ = float(margin)
         self._after_load()
-        self.fit_info_ = {"matching_loss": info["loss"], "n_iter": info["n_iter"],
+        self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
+                          "n_iter": info["n_iter"],
                           "status": info["status"], "matching_time_s": t1 - t0,
                           "speed_time_s": time.perf_counter() - t1}
 

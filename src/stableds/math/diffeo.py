@@ -68,6 +68,7 @@ __all__ = [
     "speed_lower_bound",
     "fit_speed",
     "cover_centers",
+    "resampled_paths",
     "mean_path",
     "line_targets",
 ]
@@ -384,15 +385,21 @@ def cover_centers(X: np.ndarray, spacing: float) -> np.ndarray:
         d2 = np.minimum(d2, np.einsum("nd,nd->n", X - X[far], X - X[far]))
 
 
+def resampled_paths(positions: list[np.ndarray], times: list[np.ndarray], n_points: int
+                    ) -> np.ndarray:
+    """Each demonstration read at ``n_points`` equal fractions of its duration, (M, n, d)."""
+    u = np.linspace(0.0, 1.0, n_points)
+    out = []
+    for p, t in zip(positions, times, strict=True):
+        frac = (t - t[0]) / (t[-1] - t[0])
+        out.append(np.column_stack([np.interp(u, frac, p[:, i]) for i in range(p.shape[1])]))
+    return np.array(out)
+
+
 def mean_path(positions: list[np.ndarray], times: list[np.ndarray], n_points: int
               ) -> np.ndarray:
     """The demonstrations averaged at equal fractions of their durations, shape (n_points, d)."""
-    u = np.linspace(0.0, 1.0, n_points)
-    paths = []
-    for p, t in zip(positions, times, strict=True):
-        frac = (t - t[0]) / (t[-1] - t[0])
-        paths.append(np.column_stack([np.interp(u, frac, p[:, i]) for i in range(p.shape[1])]))
-    return np.mean(paths, axis=0)
+    return resampled_paths(positions, times, n_points).mean(axis=0)
 
 
 def line_targets(path: np.ndarray, attractor: np.ndarray) -> np.ndarray:
