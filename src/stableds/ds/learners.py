@@ -45,6 +45,9 @@ METHODS: dict[str, tuple[dict[str, Any], str]] = {
     "lpvds-dpgmm-pqlf": ({"class": "LPVDS",
                           "params": {"constraint": "pqlf", "clustering": "dpgmm"}},
                          "LPV-DS on a plain Dirichlet-process GMM (positions only), P-QLF"),
+    "diffeo": ({"class": "DiffeoDS", "params": {}},
+               "straight-line DS pulled back through a learned diffeomorphism (non-quadratic "
+               "Lyapunov function)"),
     "pose": ({"class": "PoseDS", "params": {}},
              "position (LPV-DS P-QLF) + orientation (quaternion LPV-DS QLF), for poses"),
 }
