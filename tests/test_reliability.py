@@ -673,3 +673,83 @@ def test_bench_that_fails_before_any_pair_leaves_no_staging_folder(tmp_path, cap
                        "--scheduler", "tcp://127.0.0.1:9", "-o", str(tmp_path / "b"))
     assert code == 2 and "cannot reach" in one_error_line(err)
     assert os.listdir(tmp_path) == []
+
+
+# -- robot and demo folders: all or nothing ----------------------------------------------------
+def test_robot_outputs_are_written_as_one(tmp_path, monkeypatch):
+    """A robot run's CSV and figures are made in memory first: a figure that fails leaves no
+    file, and a figure whose write fails leaves the old files as they were."""
+    from types import SimpleNamespace
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import stableds.plotting as plotting
+    from stableds.app import robot
+
+    def figure(*_a, **_k):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [0, 1])
+        return fig
+
+    def broken(*_a, **_k):
+        raise ValueError("the figure cannot be drawn")
+
+    for name in ("plot_arm_paths_3d", "plot_joint_angles", "plot_distance"):
+        monkeypatch.setattr(plotting, name, figure)
+    monkeypatch.setattr(plotting, "plot_tracking", broken)
+    monkeypatch.setattr(robot, "arm_runs_csv", lambda runs: "run,t\n1,0.0\n")
+    runs = [SimpleNamespace(orientation_error=None)]
+    folder = tmp_path / "runs"
+    with pytest.raises(ValueError, match="cannot be drawn"):
+        robot.write_arm_runs(runs, folder)
+    assert not folder.exists() or sorted(os.listdir(folder)) == []
+    monkeypatch.setattr(plotting, "plot_tracking", figure)
+    written = robot.write_arm_runs(runs, folder)
+    assert [p.name for p in written][0] == "runs.csv" and len(written) == 5
+    old = {p.name: p.read_bytes() for p in folder.iterdir()}
+    real_stage = sio._stage_file
+
+    def stage(path, data):
+        if path.name == "tracking.png":
+            raise OSError(28, "No space left on device")
+        return real_stage(path, data)
+
+    monkeypatch.setattr(sio, "_stage_file", stage)
+    monkeypatch.setattr(robot, "arm_runs_csv", lambda runs: "run,t\n2,0.5\n")
+    with pytest.raises(WriteError, match="No space left"):
+        robot.write_arm_runs(runs, folder, overwrite=True)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == old  # no temp file either
+
+
+def test_demo_folder_is_replaced_only_when_complete(tmp_path, monkeypatch):
+    """``stableds demo -o DIR`` stages its files: a run that fails half way leaves the old
+    folder byte for byte; a complete ``--force`` run leaves no file of the earlier one."""
+    from stableds.app import demo
+
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "old.txt").write_text("earlier run")
+
+    def half(folder, progress, seed):
+        (folder / "model.json").write_text("{}")
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(demo, "_run_demo", half)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        demo.run_demo(out, overwrite=True)
+    assert sorted(os.listdir(out)) == ["old.txt"]
+    assert sorted(os.listdir(tmp_path)) == ["demo"]  # the staging folder is gone
+
+    def complete(folder, progress, seed):
+        (folder / "metrics.md").write_text("| metric |")
+        return ["metrics.md"]
+
+    monkeypatch.setattr(demo, "_run_demo", complete)
+    with pytest.raises(FileExistsError):
+        demo.run_demo(out)  # non-empty, no --force
+    assert demo.run_demo(out, overwrite=True) == ["metrics.md"]
+    assert sorted(os.listdir(out)) == ["metrics.md"]
+    assert sorted(os.listdir(tmp_path)) == ["demo"]

@@ -17,7 +17,15 @@ from typing import Any
 import numpy as np
 
 from ..data import load_builtin
-from ..io import check_output_folder, save, save_figure, write_text
+from ..io import (
+    check_output_folder,
+    commit_folder,
+    remove_folder,
+    save,
+    save_figure,
+    staging_folder,
+    write_text,
+)
 from ..methods import make_model
 from ..metrics import evaluate
 from ..plotting import plot_comparison, plot_trajectories_3d
@@ -35,8 +43,26 @@ def _new_starts(demos, n: int, seed: int) -> np.ndarray:
 
 def run_demo(out: Path, *, progress: Callable[[str], None] = lambda _m: None,
              overwrite: bool = False, seed: int = 0) -> list[str]:
-    """Run the demo into folder ``out`` and return the names of the files written."""
-    out = check_output_folder(out, overwrite)  # before the work; files are checked again
+    """Run the demo into folder ``out`` and return the names of the files written.
+
+    The files are written into a staging folder beside ``out`` (:func:`stableds.io.
+    staging_folder`) that replaces ``out`` once complete (:func:`stableds.io.commit_folder`):
+    an interrupted or failed run leaves the old folder as it was, and ``overwrite`` (``--force``)
+    replaces its whole content, so no file of an earlier run stays beside the new ones.
+    """
+    target = check_output_folder(out, overwrite)  # before the work
+    stage = staging_folder(target)
+    try:
+        written = _run_demo(stage, progress, seed)
+        commit_folder(stage, target)
+    except BaseException:
+        remove_folder(stage)
+        raise
+    return written
+
+
+def _run_demo(out: Path, progress: Callable[[str], None], seed: int) -> list[str]:
+    overwrite = True  # ``out`` is the run's own staging folder
     written: list[str] = []
 
     def keep(path: Path) -> None:

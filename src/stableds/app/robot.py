@@ -407,6 +407,10 @@ def write_arm_runs(runs: Sequence[ArmRun], folder: str | Path, *, unit: str | No
                    overwrite: bool = False, dpi: int = 120) -> tuple[Path, ...]:
     """Write ``runs.csv`` and the figures of :mod:`stableds.plotting.arm` into ``folder``.
 
+    Every output is made in memory first and all are written as one (:func:`stableds.io.
+    write_files`): a figure that fails to draw, a full disk or a killed run leaves none of the
+    new files beside old ones, never a CSV without its figures.
+
     Returns
     -------
     tuple of Path
@@ -416,8 +420,10 @@ def write_arm_runs(runs: Sequence[ArmRun], folder: str | Path, *, unit: str | No
     ------
     FileExistsError
         A file to write exists and ``overwrite`` is False.
+    WriteError
+        A file could not be written (nothing new is left).
     """
-    from ..io import check_writable, save_figure, write_text
+    from ..io import check_writable, figure_bytes, write_files
     from ..plotting import (
         plot_arm_paths_3d,
         plot_distance,
@@ -436,12 +442,12 @@ def write_arm_runs(runs: Sequence[ArmRun], folder: str | Path, *, unit: str | No
     }
     if pose:
         figures[ORIENTATION_FIGURE] = lambda: plot_orientation_error(runs)
-    for name in figures:  # refuse before writing anything
+    for name in ["runs.csv", *figures]:  # refuse before drawing anything
         check_writable(folder / name, overwrite)
-    written = [write_text(folder / "runs.csv", arm_runs_csv(runs), overwrite=overwrite)]
-    for name, make in figures.items():
-        written.append(save_figure(make(), folder / name, overwrite=overwrite, dpi=dpi))
-    return tuple(written)
+    outputs = [(folder / "runs.csv", arm_runs_csv(runs).encode("utf-8"))]
+    outputs += [(folder / name, figure_bytes(make(), name, dpi=dpi))
+                for name, make in figures.items()]
+    return tuple(write_files(outputs, overwrite=overwrite))
 
 
 def _fmt(values: np.ndarray) -> str:
