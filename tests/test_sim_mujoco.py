@@ -104,3 +104,45 @@ def test_cli_drives_the_mujoco_panda(tmp_path, capsys):
     line = capsys.readouterr().out.splitlines()[0]
     assert line.startswith("run 1: max_steps after 0.500 s") and "peak jerk" in line
     assert (out / "runs.csv").exists() and (out / "orientation_error.png").exists()
+
+
+def test_a_wrench_acts_at_the_tool_point(arms):
+    """The loop's push Jᵀ F (tool-site Jacobian) is MuJoCo's generalized force of the wrench
+    applied at the tool point (``mj_applyFT``), not at a body origin or centre of mass."""
+    import mujoco
+    mj, dh = arms
+    model, data, site = mj.mujoco_model()
+    F = np.array([30.0, -10.0, 5.0, 1.0, 2.0, -0.5])
+    rng = np.random.default_rng(5)
+    for q in (dh.posture, dh.posture + rng.normal(0.0, 0.5, 7)):
+        J = mj.jacobian(q)  # leaves data's kinematics and com frames at q
+        qfrc = np.zeros(7)
+        mujoco.mj_applyFT(model, data, F[:3], F[3:], data.site_xpos[site].copy(),
+                          int(model.site_bodyid[site]), qfrc)
+        np.testing.assert_allclose(J.T @ F, qfrc, atol=1e-10)
+        np.testing.assert_allclose(J, dh.robot().jacob0(q), atol=1e-9)
+
+
+def test_thesis3d_mapping_and_reachable_starts(arms):
+    from stableds.data import load_builtin
+    from stableds.exceptions import DataError
+    from stableds.sim import reachable_starts, to_panda_workspace
+    from stableds.sim.mujoco_arm import THESIS3D_CENTRE, THESIS3D_SCALE
+    mj, _ = arms
+    demos = load_builtin("thesis3d")
+    mapped = to_panda_workspace(demos)
+    c, s = np.array(THESIS3D_CENTRE), THESIS3D_SCALE
+    for p, pm, v, vm in zip(demos.positions, mapped.positions, demos.velocities,
+                            mapped.velocities, strict=True):
+        np.testing.assert_allclose(pm, c + s * p)
+        np.testing.assert_allclose(vm, s * v)
+    np.testing.assert_allclose(mapped.attractor, c + s * demos.attractor)
+    starts = reachable_starts(mj, mapped, 9)
+    assert len(starts) >= 5
+    low, high = mj.joint_limits
+    for point in starts:
+        q = mj.inverse_kinematics(point)
+        np.testing.assert_allclose(mj.transform(q)[:3, 3], point, atol=1e-6)
+        assert np.all(q - low >= 0.1) and np.all(high - q >= 0.1) and point[2] >= 0.1
+    with pytest.raises(DataError, match="must be 3-D positions; got 2-D"):
+        to_panda_workspace(load_builtin("sshape2d"))

@@ -23,7 +23,13 @@ from .controller import (
     nullspace_projector,
     observe_disturbance,
 )
-from .mujoco_arm import ARM_NAMES, MuJoCoPandaArm, make_arm
+from .mujoco_arm import (
+    ARM_NAMES,
+    MuJoCoPandaArm,
+    make_arm,
+    reachable_starts,
+    to_panda_workspace,
+)
 from .simulate import (
     ArmRun,
     JointTrackingRun,
@@ -35,6 +41,7 @@ from .simulate import (
 
 __all__ = [
     "ARM_NAMES", "Arm", "ThesisArm", "PandaArm", "MuJoCoPandaArm", "make_arm", "thesis_arm_ik",
+    "reachable_starts", "to_panda_workspace",
     "Gains", "computed_torque", "damped_pseudoinverse", "desired_joint_velocity",
     "nullspace_projector", "observe_disturbance",
     "ArmRun", "JointTrackingRun", "check_arm_perturbations", "simulate_arm",

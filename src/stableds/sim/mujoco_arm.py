@@ -15,16 +15,26 @@ MuJoCo: Todorov, Erez & Tassa, "MuJoCo: A physics engine for model-based control
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from importlib import resources
 from typing import Any
 
 import numpy as np
 
-from .._validation import check_option
+from .._validation import as_float_array, check_option
+from ..demos import Demonstrations
+from ..exceptions import DataError
 from . import _backend
 from .arms import PandaArm, ThesisArm
 
-__all__ = ["MuJoCoPandaArm", "MJCF_FILE", "ARM_NAMES", "make_arm"]
+__all__ = ["MuJoCoPandaArm", "MJCF_FILE", "ARM_NAMES", "make_arm", "reachable_starts",
+           "to_panda_workspace", "THESIS3D_CENTRE", "THESIS3D_SCALE"]
+
+#: Where :func:`to_panda_workspace` puts the origin of ``builtin:thesis3d`` (m) and its scale
+#: (m per centimetre of the thesis' data): the nine starts then lie 0.26–0.68 m high and
+#: 0.27–0.78 m from the shoulder, the target at (0.568, −0.124, 0.398).
+THESIS3D_CENTRE = (0.5, 0.0, 0.45)
+THESIS3D_SCALE = 0.004
 
 #: The MJCF shipped with the package (in ``stableds/sim``).
 MJCF_FILE = "panda_dh.xml"
@@ -148,3 +158,75 @@ def make_arm(name: str, **settings: Any) -> PandaArm | ThesisArm:
     check_option(name, "name", ARM_NAMES)
     return {"arm3": ThesisArm, "panda": PandaArm, "panda-mujoco": MuJoCoPandaArm}[name](
         **settings)
+
+
+def reachable_starts(arm: PandaArm, demos: Demonstrations, n_starts: int, *,
+                     fractions: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4),
+                     min_height: float = 0.1, limit_margin: float = 0.1) -> np.ndarray:
+    """Up to ``n_starts`` start states on the demonstrations that the Panda reaches.
+
+    Candidates are the points at each fraction of each demo's length (all demos at the first
+    fraction, then the next); a candidate is kept when it is at least ``min_height`` m above
+    the table top (z = 0) and ``arm.inverse_kinematics`` (the configuration
+    :func:`~stableds.sim.simulate_arm` starts from) reaches it with every joint at least
+    ``limit_margin`` rad inside its limits.
+
+    Parameters
+    ----------
+    arm : PandaArm or MuJoCoPandaArm
+    demos : Demonstrations
+        3-D positions (m) or a pose set (:class:`~stableds.pose.PoseDemonstrations`, with
+        ``quaternions``): the starts are then poses (7,).
+    n_starts : int
+    fractions : sequence of float in [0, 1)
+    min_height, limit_margin : float
+
+    Returns
+    -------
+    ndarray (k, 3) or (k, 7), k <= n_starts
+    """
+    quats = getattr(demos, "quaternions", None)
+    low, high = arm.joint_limits
+    out: list[np.ndarray] = []
+    for frac in fractions:
+        for m, pos in enumerate(demos.positions):
+            i = int(frac * (len(pos) - 1))
+            point = pos[i] if quats is None else np.concatenate([pos[i], quats[m][i]])
+            if len(out) >= n_starts or point[2] < min_height:
+                continue
+            try:
+                q = arm.inverse_kinematics(point)
+            except DataError:
+                continue
+            if np.all(q - low >= limit_margin) and np.all(high - q >= limit_margin):
+                out.append(point)
+    return np.array(out)
+
+
+def to_panda_workspace(demos: Demonstrations, *, centre: Any = THESIS3D_CENTRE,
+                       scale: float = THESIS3D_SCALE) -> Demonstrations:
+    """3-D demonstrations mapped into the Panda's workspace: x ↦ centre + scale · x.
+
+    With the defaults, ``builtin:thesis3d`` (centimetres around the thesis arm's shoulder)
+    becomes a task 0.26–0.68 m above the table in front of the Panda (1 cm → 4 mm);
+    velocities scale by the same factor, times are kept.
+
+    Raises
+    ------
+    DataError
+        The demonstrations are not 3-D, or ``centre`` is not (3,).
+    ValueError
+        ``scale`` is not positive.
+    """
+    if demos.n_dims != 3:
+        raise DataError(f"demos must be 3-D positions; got {demos.n_dims}-D. A pose set "
+                        "(builtin:pose6d) is already in metres.")
+    c = as_float_array(centre, "centre", ndim=1)
+    if c.shape != (3,):
+        raise DataError(f"centre must be a point (3,) in m; got shape {c.shape}.")
+    if not scale > 0:
+        raise ValueError(f"scale must be positive (m per data unit); got {scale!r}.")
+    return Demonstrations.from_arrays(
+        [c + scale * p for p in demos.positions], [scale * v for v in demos.velocities],
+        list(demos.times), attractor=c + scale * demos.attractor,
+        name=f"{demos.name} in the Panda workspace")
