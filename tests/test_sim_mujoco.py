@@ -146,3 +146,25 @@ def test_thesis3d_mapping_and_reachable_starts(arms):
         assert np.all(q - low >= 0.1) and np.all(high - q >= 0.1) and point[2] >= 0.1
     with pytest.raises(DataError, match="must be 3-D positions; got 2-D"):
         to_panda_workspace(load_builtin("sshape2d"))
+
+
+def test_no_contact_at_the_ready_pose(arms):
+    """Only the hand can touch the table: at rest in the ready pose nothing does."""
+    import mujoco
+    mj, dh = arms
+    model, data, _ = mj.mujoco_model()
+    data.qpos[:] = dh.posture
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(model, data)
+    assert data.ncon == 0
+
+
+def test_missing_mujoco_names_the_extra(monkeypatch):
+    import sys
+
+    from stableds.sim import _backend
+    monkeypatch.setattr(_backend, "_CACHE", {})
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(ImportError,
+                       match=r'needs the package .mujoco.*pip install "stableds\[mujoco\]"'):
+        MuJoCoPandaArm().mujoco_model()
