@@ -93,25 +93,35 @@ def test_inverse_lipschitz_bound_holds():
 
 
 @settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 10_000))
-def test_speed_lower_bound_holds_everywhere(seed):
+@given(seed=st.integers(0, 10_000), floor=st.sampled_from([0.0, 0.3]))
+def test_speed_lower_bound_holds_everywhere(seed, floor):
     rng = np.random.default_rng(seed)
     centers = rng.normal(size=(15, 2))
     eta, offset = rng.normal(size=15) * 2, float(rng.normal())
-    low = D.speed_lower_bound(centers, 0.8, eta, offset)
+    low = D.speed_lower_bound(centers, 0.8, eta, offset, floor)
+    assert low >= floor
     pts = rng.normal(size=(5000, 2)) * 1.5
-    assert D.speed_field(pts, centers, 0.8, eta, offset).min() >= low * (1 - 1e-12)
+    assert D.speed_field(pts, centers, 0.8, eta, offset, floor).min() >= low * (1 - 1e-12)
 
 
-def test_speed_floor_is_met():
+def test_speed_floor_is_met_without_flattening():
+    # s = floor + exp(σ): the floor holds whatever the fitted weights, and (unlike the former
+    # exp(σ) whose negative weights were shrunk onto the floor) the profile above it is kept.
     rng = np.random.default_rng(0)
     U = rng.normal(size=(300, 2))
     ratio = np.exp(3 * np.sin(4 * U[:, 0]))
     centers = D.cover_centers(U, 0.2)
+    free, free_offset = D.fit_speed(U, ratio, centers, 0.4, ridge=1e-6)
+    assert D.speed_lower_bound(centers, 0.4, free, free_offset) < 0.5   # the floor binds
     eta, offset = D.fit_speed(U, ratio, centers, 0.4, ridge=1e-6, floor=0.5)
-    assert D.speed_lower_bound(centers, 0.4, eta, offset) >= 0.5 * (1 - 1e-9)
-    free, _ = D.fit_speed(U, ratio, centers, 0.4, ridge=1e-6)
-    assert D.speed_lower_bound(centers, 0.4, free, _) < 0.5   # the floor did bind
+    assert D.speed_lower_bound(centers, 0.4, eta, offset, 0.5) >= 0.5
+    s_free = D.speed_field(U, centers, 0.4, free, free_offset)
+    s = D.speed_field(U, centers, 0.4, eta, offset, 0.5)
+    assert s.min() >= 0.5
+    fast = ratio > 2.0          # well above the floor: fitted as well as without it
+    err = np.abs(np.log(s) - np.log(ratio))[fast].mean()
+    err_free = np.abs(np.log(s_free) - np.log(ratio))[fast].mean()
+    assert err <= 1.5 * err_free + 0.05
 
 
 # -- the model ----------------------------------------------------------------------------------
@@ -169,8 +179,8 @@ def test_model_file_round_trip_and_tampered_files(model, tmp_path):
     with pytest.raises(ModelFileError, match="not coupling layers"):
         load(bad)
     doc = json.loads(path.read_text())
-    eta = doc["state"]["speed_weights_"]["data"]
-    doc["state"]["speed_weights_"]["data"] = [w - 5.0 for w in eta]   # slower than stated
+    # s ≥ s_floor holds whatever η, so a slower field than stated needs a lower floor
+    doc["state"]["speed_floor_"] *= 0.5
     bad.write_text(json.dumps(doc))
     with pytest.raises(ModelFileError, match="certificate"):
         load(bad)

@@ -1,7 +1,9 @@
 """A stable DS through a learned diffeomorphism: a straight-line latent system pulled back.
 
 f(x) = ℓ s(u) J_φ(u)⁻¹ (−a (φ(u) − φ(0))), u = (x − x*)/ℓ, with φ a composition of additive
-coupling layers (a global diffeomorphism of ℝᵈ by construction) and s > 0 a speed factor;
+coupling layers (a global diffeomorphism of ℝᵈ by construction) and s = s_floor + exp(σ(u)) a
+speed factor whose floor s_floor > 0 is stored on its own (the certified rate 2a·s_floor
+costs nothing elsewhere of the speed profile);
 the construction, the Lyapunov function V(x) = ‖φ(u) − φ(0)‖² and the matching are described
 in :mod:`stableds.math.diffeo` (Perrin & Schlehuber-Caissier 2016, "Fast diffeomorphic
 matching to learn globally asymptotically stable nonlinear dynamical systems"; Rana et al.
@@ -104,6 +106,9 @@ class DiffeoDS(DynamicalSystem):
     speed_radius_ : float
     speed_weights_ : ndarray (P,)
     speed_offset_ : float
+        η and σ₀ of σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r).
+    speed_floor_ : float
+        s_floor, with s = s_floor + exp(σ): (1 + 1e-9) margin_ / (2 gain_).
     margin_ : float
         The rate the certificate must reach (the ``rate`` setting, resolved).
     fit_info_ : dict
@@ -113,7 +118,7 @@ class DiffeoDS(DynamicalSystem):
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
-        "margin_")
+        "speed_floor_", "margin_")
 
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
@@ -191,9 +196,9 @@ class DiffeoDS(DynamicalSystem):
         moving = (speed > 1e-3 * speed.max()) & (unit_speed > 0)
         ratio = speed[moving] / unit_speed[moving]
         centers = cover_centers(U[moving], 0.5 * radius)
+        floor = (1.0 + 1e-9) * margin / (2.0 * gain)
         eta, offset = fit_speed(U[moving], ratio, centers, radius, ridge=speed_ridge,
-                                weights=speed[moving] ** 2,
-                                floor=(1.0 + 1e-9) * margin / (2.0 * gain))
+                                weights=speed[moving] ** 2, floor=floor)
         self.attractor_ = np.asarray(attractor, dtype=float)
         self.scale_ = scale
         self.conditioners_ = np.asarray(maps.conditioners, dtype=float)
@@ -205,6 +210,7 @@ class DiffeoDS(DynamicalSystem):
         self.speed_radius_ = float(radius)
         self.speed_weights_ = eta
         self.speed_offset_ = float(offset)
+        self.speed_floor_ = float(floor)
         self.margin_ = float(margin)
         self._after_load()
         self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
@@ -227,7 +233,7 @@ class DiffeoDS(DynamicalSystem):
         for start in range(0, len(X), CHUNK):
             U = (X[start:start + CHUNK] - self.attractor_) / self.scale_
             s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
-                            self.speed_offset_)
+                            self.speed_offset_, self.speed_floor_)
             out[start:start + CHUNK] = self.scale_ * pullback_velocity(
                 U, self._cached_maps, self._latent_target, self.gain_, s)
         return out
@@ -253,7 +259,7 @@ class DiffeoDS(DynamicalSystem):
     def _lyapunov_rate(self, X: np.ndarray) -> np.ndarray:
         U = (X - self.attractor_) / self.scale_
         s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
-                        self.speed_offset_)
+                        self.speed_offset_, self.speed_floor_)
         return -2.0 * self.gain_ * s * self._lyapunov_value(X)
 
     # -- certificate -------------------------------------------------------------------------
@@ -262,8 +268,10 @@ class DiffeoDS(DynamicalSystem):
 
         Holds when the stored layers are coupling layers (triangular, so φ is a global
         diffeomorphism with det J_φ = 1), the latent gain a and the scale ℓ are positive,
-        and the rate λ = 2a s_min (s_min the certain lower bound of the speed factor) is at
-        least ``margin_``. ``min_eig_P`` is c = 1/(ℓ Lip(φ⁻¹))², with V ≥ c‖x − x*‖².
+        and the rate λ = 2a s_min is at least ``margin_``, s_min the certain lower bound
+        of s = s_floor + exp(σ) (:func:`~stableds.math.diffeo.speed_lower_bound`: s_floor plus
+        exp of σ's neighbour-sum bound, so at least the stored floor whatever η and σ₀).
+        ``min_eig_P`` is c = 1/(ℓ Lip(φ⁻¹))², with V ≥ c‖x − x*‖².
         """
         check_is_fitted(self, self._state_attributes)
         why = []
@@ -274,7 +282,7 @@ class DiffeoDS(DynamicalSystem):
             why.append(f"gain a = {self.gain_:.3g}, scale ℓ = {self.scale_:.3g} and speed "
                        f"radius {self.speed_radius_:.3g} must be positive")
         s_min = speed_lower_bound(self.speed_centers_, self.speed_radius_,
-                                  self.speed_weights_, self.speed_offset_)
+                                  self.speed_weights_, self.speed_offset_, self.speed_floor_)
         rate = 2.0 * self.gain_ * s_min if not why else float("nan")
         if not why and not rate >= self.margin_ * (1.0 - 1e-9):
             why.append(f"the guaranteed rate 2a·s_min = {rate:.4g} is below the required "
@@ -294,7 +302,8 @@ class DiffeoDS(DynamicalSystem):
             max_eigs=np.array([-rate]) if np.isfinite(rate) else np.array([np.nan]),
             margin=float(self.margin_), attractor_residual=0.0, message=msg,
             details={"n_layers": self.n_components_, "inverse_lipschitz_bound": lip,
-                     "speed_min": s_min, "gain": float(self.gain_)},
+                     "speed_min": s_min, "speed_floor": float(self.speed_floor_),
+                     "gain": float(self.gain_)},
             rate=rate, attractor=np.array(self.attractor_, dtype=float),
             value=self._lyapunov_value if holds else None)
 
@@ -309,7 +318,8 @@ class DiffeoDS(DynamicalSystem):
         P = state_array(self, "speed_centers_", ndim=2).shape[0]
         state_array(self, "speed_centers_", shape=(P, d))
         state_array(self, "speed_weights_", shape=(P,))
-        for name in ("scale_", "gain_", "speed_radius_", "speed_offset_", "margin_"):
+        for name in ("scale_", "gain_", "speed_radius_", "speed_offset_", "speed_floor_",
+                     "margin_"):
             setattr(self, name, float(state_array(self, name, shape=())))
         error = coupling_structure_error(self._maps_unchecked())
         if error is not None:

@@ -23,12 +23,15 @@ parameters have this structure (the k-th column of every θ_l is zero, all finit
 The dynamical system
 --------------------
 f(x) = ℓ s(u) J_φ(u)⁻¹ g(φ(u)), g(z) = −a (z − z*), z* = φ(0), a > 0, and a speed factor
-s(u) = exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) > 0 (ρ Wendland's compactly supported C² function,
+s(u) = s_floor + exp(σ(u)) > 0, σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r), s_floor ≥ 0 a stored
+constant (ρ Wendland's compactly supported C² function,
 Wendland 1995, "Piecewise polynomial, positive definite and compactly supported radial
 functions of minimal degree", Advances in Computational Mathematics). The trajectories of f
 are φ⁻¹ of the straight lines of g to z*, run through at the speed set by s. V(x) =
 ‖φ(u) − z*‖² is a Lyapunov function with V̇ = 2(z − z*)ᵀ J_φ u̇ = −2a s(u) V ≤ −λ V,
-λ = 2a s_min, s_min a certain lower bound of s (:func:`speed_lower_bound`); V is radially
+λ = 2a s_min, s_min a certain lower bound of s (:func:`speed_lower_bound`, at least s_floor
+since exp(σ) > 0 whatever σ: the floor is a parameter of its own, so meeting it constrains
+nothing else of the speed profile); V is radially
 unbounded since ‖u‖ ≤ Lip(φ⁻¹)‖φ(u) − z*‖, so x* is globally exponentially stable and
 V ≥ ‖x − x*‖² / (ℓ Lip(φ⁻¹))² (the constant :func:`distance_constant` used by the time bound).
 
@@ -39,10 +42,11 @@ globally asymptotically stable nonlinear dynamical systems", Systems & Control L
 theirs: the demonstrations' mean path is matched onto a straight line ending at the
 attractor, each point at its remaining arc length (:func:`line_targets`, an isometric
 unrolling, so φ need not stretch the curve), by L-BFGS on the squared distance with the
-analytic gradient of :func:`matching_loss`; then s is fitted by ridge least squares of the
-log speed ratio (:func:`fit_speed`). Neumann & Steil 2015 ("Learning robot motions with
-stable dynamical systems under diffeomorphic transformations", Robotics and Autonomous
-Systems) learn the same kind of pull-back of a stable latent system.
+analytic gradient of :func:`matching_loss`; then σ is fitted by penalized least squares of
+the log speed ratio, log(s_floor + exp σ) against it (:func:`fit_speed`). Neumann & Steil
+2015 ("Learning robot motions with stable dynamical systems under diffeomorphic
+transformations", Robotics and Autonomous Systems) learn the same kind of pull-back of a
+stable latent system.
 """
 
 from __future__ import annotations
@@ -301,42 +305,47 @@ def _speed_features(U: np.ndarray, centers: np.ndarray, radius: float) -> np.nda
 
 
 def speed_field(U: np.ndarray, centers: np.ndarray, radius: float, weights: np.ndarray,
-                offset: float) -> np.ndarray:
-    """s(u) = exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) for points (n, d), shape (n,).
+                offset: float, floor: float = 0.0) -> np.ndarray:
+    """s(u) = s_floor + exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) for points (n, d), shape (n,).
 
     A positive scalar factor changes how fast the trajectories are run through, not where
     they go, and keeps V̇ = −2a s(u) V ≤ −2a s_min V (:func:`speed_lower_bound`).
     """
-    return np.exp(offset + _speed_features(U, centers, radius) @ weights)
+    return floor + np.exp(offset + _speed_features(U, centers, radius) @ weights)
 
 
 def speed_lower_bound(centers: np.ndarray, radius: float, weights: np.ndarray,
-                      offset: float) -> float:
-    """A certain lower bound of :func:`speed_field` over ℝᵈ.
+                      offset: float, floor: float = 0.0) -> float:
+    """A certain lower bound of :func:`speed_field` over ℝᵈ, at least ``floor``.
 
     At any u only the bumps whose ball contains u contribute, and each of them meets the ball
     of any one of them, m; since 0 ≤ ρ ≤ 1, Σ_j η_j ρ_j(u) ≥ min_m Σ_{j : ball j meets
-    ball m} min(η_j, 0); outside every ball the sum is 0.
+    ball m} min(η_j, 0); outside every ball the sum is 0. The bound is s_floor plus exp of
+    σ₀ plus that sum (exp is increasing, and positive, so s ≥ s_floor holds exactly).
     """
     eta = np.asarray(weights, dtype=float)
     if len(eta) == 0:
-        return float(np.exp(offset))
+        return float(floor + np.exp(offset))
     C = np.asarray(centers, dtype=float)
     dist = np.linalg.norm(C[:, None, :] - C[None, :, :], axis=2)
     neg = (dist < 2.0 * radius) @ np.minimum(eta, 0.0)
-    return float(np.exp(offset + min(0.0, float(neg.min()))))
+    return float(floor + np.exp(offset + min(0.0, float(neg.min()))))
 
 
 def fit_speed(U: np.ndarray, ratio: np.ndarray, centers: np.ndarray, radius: float, *,
-              ridge: float, weights: np.ndarray | None = None, floor: float = 0.0
-              ) -> tuple[np.ndarray, float]:
-    """Weighted ridge least squares of log s(u_n) ≈ log ratio_n: weights η (M,) and offset σ₀.
+              ridge: float, weights: np.ndarray | None = None, floor: float = 0.0,
+              max_iter: int = 200) -> tuple[np.ndarray, float]:
+    """Weights η (M,) and offset σ₀ of s = floor + exp(σ₀ + F η) fitted to log s(u_n) ≈
+    log ratio_n by weighted penalized least squares.
 
     With ``weights`` w_n = ‖ẋ_n‖², the squared log error approximates the squared velocity
     error (‖ẋ‖ Δlog s), so the fast parts of the demonstrations count most.
 
-    When the certain lower bound of s falls below ``floor`` (> 0), the negative weights are
-    shrunk (and σ₀ raised if needed) until it meets it.
+    ``floor`` = 0: one weighted ridge solve of σ against log ratio (exact). ``floor`` > 0: that
+    solve against log max(ratio − floor, ratio / 20) starts L-BFGS-B (scipy, analytic
+    gradient) on Σ w_n (log(floor + e^{σ_n}) − log ratio_n)² + penalty; where the wanted
+    speed is below the floor, s tends to the floor. The floor holds whatever η and σ₀
+    (:func:`speed_lower_bound`), so nothing is shrunk to meet it.
 
     Parameters
     ----------
@@ -346,30 +355,43 @@ def fit_speed(U: np.ndarray, ratio: np.ndarray, centers: np.ndarray, radius: flo
     centers : ndarray (M, d)
     radius : float
     ridge : float
-        Penalty on ‖η‖² relative to the mean squared feature.
+        Penalty on ‖η‖² relative to the mean squared (centred) feature.
     weights : ndarray (N,), optional
         Non-negative sample weights (uniform when omitted).
     floor : float, default 0
+        s_floor ≥ 0.
+    max_iter : int, default 200
+        L-BFGS-B iterations when ``floor`` > 0.
     """
     F = _speed_features(U, centers, radius)
     y = np.log(ratio)
     w = np.ones(len(y)) if weights is None else np.asarray(weights, dtype=float)
     w = w / w.sum()
-    mu, ym = w @ F, float(w @ y)
-    Fc, yc = F - mu, y - ym
+    mu = w @ F
+    Fc = F - mu
     G = Fc.T @ (w[:, None] * Fc)
     lam = ridge * max(float(np.trace(G)) / max(len(G), 1), 1e-12)
-    eta = np.linalg.solve(G + lam * np.eye(len(G)), Fc.T @ (w * yc))
+    y0 = np.log(np.maximum(ratio - floor, ratio / 20.0)) if floor > 0 else y
+    ym = float(w @ y0)
+    eta = np.linalg.solve(G + lam * np.eye(len(G)), Fc.T @ (w * (y0 - ym)))
     offset = float(ym - mu @ eta)
-    if floor > 0:
-        log_floor = float(np.log(floor))
-        offset = max(offset, log_floor)
-        low = np.log(speed_lower_bound(centers, radius, eta, offset))
-        if low < log_floor:
-            # The bound is linear in the negative weights: scale them onto the floor.
-            scale = (offset - log_floor) / (offset - low)
-            eta = np.where(eta < 0, eta * scale, eta)
-    return eta, offset
+    if floor <= 0:
+        return eta, offset
+    from scipy.optimize import minimize
+
+    log_floor = float(np.log(floor))
+
+    def fun(p: np.ndarray) -> tuple[float, np.ndarray]:
+        h = p[0] + F @ p[1:]
+        ls = np.logaddexp(log_floor, h)          # log(floor + e^h)
+        r = ls - y
+        g = w * r * np.exp(h - ls)               # d/dh of ½ w r², times e^h / (floor + e^h)
+        loss = 0.5 * float(w @ (r * r)) + 0.5 * lam * float(p[1:] @ p[1:])
+        return loss, np.concatenate([[g.sum()], F.T @ g + lam * p[1:]])
+
+    res = minimize(fun, np.concatenate([[offset], eta]), jac=True, method="L-BFGS-B",
+                   options={"maxiter": int(max_iter)})
+    return res.x[1:].copy(), float(res.x[0])
 
 
 def cover_centers(X: np.ndarray, spacing: float) -> np.ndarray:
