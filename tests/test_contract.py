@@ -202,15 +202,7 @@ def test_n_features_in_and_predict_shapes(case):
     np.testing.assert_allclose(model.predict(X[:5]), batch[:5], rtol=1e-12, atol=1e-14)
 
 
-#: Known shortfalls, kept visible: strict, so the test fails once the method fits and the
-#: entry must go. diffeo: its rate floor flattens the speed profile (issue 15, open).
-LOW_TRAINING_R2 = {"diffeo"}
-
-
-@pytest.mark.parametrize("case", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="speed profile flattened by "
-                                                                "the rate floor (issue 15)"))
-    if c in LOW_TRAINING_R2 else c for c in CASES])
+@pytest.mark.parametrize("case", CASES)
 def test_score_is_the_velocity_r2(case):
     model = _fitted(case)
     data = _data(model)
@@ -317,6 +309,10 @@ def _negated(value):
 def test_fit_with_sklearn_arrays_and_the_attractor_keyword(case):
     model = clone(_unfitted(case))
     X, y, target = _training_arrays(model)
+    if type(model)._needs_paths:  # learners of whole paths refuse stacked samples, clearly
+        with pytest.raises(DataError, match="needs Demonstrations"):
+            model.fit(X, y, attractor=target)
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert model.fit(X, y, attractor=target) is model

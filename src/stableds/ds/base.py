@@ -85,6 +85,9 @@ class DynamicalSystem(BaseEstimator):
     #: (None: one block). Pose models score linear and angular velocities apart, since their
     #: units differ.
     _score_blocks: ClassVar[tuple[tuple[int, int], ...] | None] = None
+    #: True for learners that need whole demonstrated paths (Demonstrations), not stacked
+    #: (X, y) arrays; their ``fit`` refuses arrays with a DataError saying so.
+    _needs_paths: ClassVar[bool] = False
     #: Settings added after model files were written: a file without one loads with this
     #: value (the behaviour it was written with) instead of the new default.
     _legacy_params: ClassVar[dict[str, Any]] = {}

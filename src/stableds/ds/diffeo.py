@@ -115,6 +115,7 @@ class DiffeoDS(DynamicalSystem):
         Matching loss, iterations, timings (not saved).
     """
 
+    _needs_paths: ClassVar[bool] = True
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
@@ -238,8 +239,11 @@ class DiffeoDS(DynamicalSystem):
                 U, self._cached_maps, self._latent_target, self.gain_, s)
         return out
 
-    def transform(self, X: Any) -> np.ndarray:
-        """Latent coordinates z = φ((x − x*)/ℓ), shape of ``X``."""
+    def latent(self, X: Any) -> np.ndarray:
+        """Latent coordinates z = φ((x − x*)/ℓ), shape of ``X``.
+
+        Not named ``transform``: scikit-learn would then take the model for a transformer.
+        """
         check_is_fitted(self, self._state_attributes)
         pts, single = as_points(X, "X", self.attractor_.shape[0])
         Z = coupling_forward((pts - self.attractor_) / self.scale_, self._cached_maps)[0]
