@@ -176,7 +176,7 @@ def test_numbers_out_of_range_are_refused(gmr, literal, tmp_path, capsys):
     doc = json.loads(model_to_json(gmr))
     doc["state"]["weights_"]["data"][0] = "@@"
     text = json.dumps(doc).replace('"@@"', literal)
-    with pytest.raises(LimitError, match="outside the range a model file may hold"):
+    with pytest.raises(LimitError, match="outside the range stableds reads from JSON"):
         model_from_json(text)
     path = tmp_path / "m.json"
     path.write_text(text)

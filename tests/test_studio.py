@@ -531,5 +531,5 @@ def test_rollout_duration_gives_the_start_of_the_path(client, lpv_fit):
         resp = client.post("/api/rollout", json={**body, "duration": bad})
         assert resp.status_code == 400, bad
         assert "'duration' must be" in resp.json["error"] if bad != 1e400 \
-            else "Infinity is not a JSON number" in resp.json["error"], resp.json
+            else "the number Infinity is outside the range" in resp.json["error"], resp.json
 

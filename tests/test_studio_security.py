@@ -25,12 +25,21 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from stableds.app.studio import Studio, create_app  # noqa: E402
+from stableds.app.studio import RequestError, Studio, create_app  # noqa: E402
 from stableds.app.studio import datasets as studio_datasets  # noqa: E402
 from stableds.app.studio import session as studio_session  # noqa: E402
 from stableds.app.studio.jobs import Job, JobStore  # noqa: E402
-from stableds.app.studio.limits import MIB, Limits, check_upload, parse_json  # noqa: E402
+from stableds.app.studio.limits import (  # noqa: E402
+    MIB,
+    StudioLimits,
+    parse_body,
+    reader_limits,
+)
 from stableds.app.studio.security import TOKEN_HEADER, Guard, refusal  # noqa: E402
+from stableds.data import load_demos  # noqa: E402
+from stableds.data import loaders as data_loaders  # noqa: E402
+from stableds.exceptions import LimitError  # noqa: E402
+from stableds.io import Limits  # noqa: E402
 
 PORT = 8050
 ORIGIN = f"http://127.0.0.1:{PORT}"
@@ -131,7 +140,7 @@ def test_foreign_origin_cannot_start_a_fit(app, bare):
 
 def test_cross_origin_multipart_upload_is_not_processed(app, bare, monkeypatch):
     calls = []
-    monkeypatch.setattr(studio_datasets, "load_upload", lambda *a: calls.append(a) or {})
+    monkeypatch.setattr(studio_datasets, "load_upload", lambda *a, **k: calls.append(a) or {})
     csv = b"demo,x,y\n0,1,2\n0,2,3\n0,3,4\n"
     for headers in ({"Origin": "http://evil.example"}, {},   # a form from elsewhere / no origin
                     {"Referer": "http://evil.example/page.html"}):
@@ -230,16 +239,17 @@ def upload(client, content: bytes, name: str):
 
 
 def test_zip_bomb_is_refused_before_inflating(page, monkeypatch):
-    """The issue's case: 622 KB that inflates to 640 MB."""
+    """The issue's case: 622 KB that inflates to 640 MB, refused from the zip directory."""
     bomb = zip_bomb(640 * MIB)
     assert len(bomb) < MIB
-    monkeypatch.setattr(studio_datasets, "load_upload",
-                        lambda *a: pytest.fail("the loader ran on a zip bomb"))
+    monkeypatch.setattr(data_loaders, "read_npz_member",
+                        lambda *a, **k: pytest.fail("a member of a zip bomb was inflated"))
     resp = upload(page, bomb, "bomb.npz")
     assert resp.status_code == 413
-    assert one_line_error(resp) == ("bomb.npz: its members inflate to 640.0 MiB; the studio "
-                                    "reads at most 64.0 MiB of inflated data (stableds studio "
-                                    "--max-inflated-mb changes it).")
+    assert one_line_error(resp) == (
+        f"bomb.npz: the archive's inflated size (1 member(s), {len(bomb):,} bytes compressed) "
+        "is 640.0 MiB, above the limit of 64.0 MiB; stableds studio --max-inflated-mb "
+        "changes it.")
 
 
 def npy_bytes(shape, payload: bytes = b"") -> bytes:
@@ -254,12 +264,15 @@ def npy_bytes(shape, payload: bytes = b"") -> bytes:
 def test_array_headers_that_claim_too_much_are_refused(page):
     claims = npy_bytes((10 ** 11, 2), bytes(64))          # a header claiming 1e11 rows
     resp = upload(page, claims, "big.npy")
-    assert resp.status_code == 413 and "its array inflate to" in one_line_error(resp)
+    assert resp.status_code == 413 and one_line_error(resp) == (
+        "big.npy: the array shape (100000000000, 2) (elements) is 200,000,000,000, above the "
+        "limit of 8,388,608; stableds studio --max-inflated-mb changes it.")
     small = io.BytesIO()                                  # ... inside a small archive member
     with zipfile.ZipFile(small, "w") as archive:
         archive.writestr("positions.npy", claims)
     resp = upload(page, small.getvalue(), "big.npz")
-    assert resp.status_code == 413 and "its arrays inflate to" in one_line_error(resp)
+    assert resp.status_code == 413 and "'positions.npy': the array shape (100000000000, 2)" \
+        in one_line_error(resp)
 
 
 def test_archive_members_are_counted():
@@ -267,9 +280,30 @@ def test_archive_members_are_counted():
     with zipfile.ZipFile(many, "w") as archive:
         for i in range(5):
             archive.writestr(f"demo_{i}.npy", npy_bytes((3, 2), bytes(48)))
-    with pytest.raises(ValueError, match="the archive has 5 members; the studio reads at most 4"):
-        check_upload("m.npz", many.getvalue(), Limits(max_archive_members=4))
-    check_upload("m.npz", many.getvalue(), Limits(max_archive_members=5))
+    with pytest.raises(LimitError, match="the number of archive members is 5, above the limit "
+                       "of 4"):
+        data_loaders.check_archive(many.getvalue(), label="m.npz",
+                                   limits=Limits(max_archive_members=4))
+    data_loaders.check_archive(many.getvalue(), label="m.npz",
+                               limits=Limits(max_archive_members=5)).close()
+    assert reader_limits().max_archive_members == 1024            # the studio's cap
+
+
+def test_archive_member_cap_is_413_in_the_studio():
+    many = io.BytesIO()
+    with zipfile.ZipFile(many, "w") as archive:
+        for i in range(3):
+            archive.writestr(f"demo_{i}.npy", npy_bytes((3, 2), bytes(48)))
+    studio = Studio()
+    reader = Limits(max_archive_members=2, max_inflated_bytes=MIB)
+    client = create_app(studio, limits=StudioLimits(reader=reader)).test_client()
+    try:
+        resp = upload(client, many.getvalue(), "m.npz")
+        assert resp.status_code == 413
+        assert one_line_error(resp) == ("m.npz: the number of archive members is 3, above the "
+                                        "limit of 2; save fewer arrays in the archive.")
+    finally:
+        studio.close()
 
 
 def mat_file(arrays: dict, compress: bool) -> bytes:
@@ -290,12 +324,22 @@ def test_mat_uploads_are_limited_too(page, compress):
     small = mat_file({"data": demos, "dt": 0.1}, compress)
     resp = upload(page, small, "physgmm.mat")
     assert resp.status_code == 200 and len(resp.json["demos"]) == 2, resp.json
-    with pytest.raises(ValueError, match="physgmm.mat: its variables inflate to "):
-        check_upload("physgmm.mat", small, Limits(max_inflated_bytes=len(small) // 2))
+    with pytest.raises(LimitError, match="physgmm.mat: the inflated size of the variables"):
+        load_demos(small, name="physgmm.mat", limits=Limits(max_inflated_bytes=len(small) // 2))
     big = mat_file({"data": np.zeros((2000, 1100))}, compress)   # 16.8 MiB inflated
-    message = "inflate to more than 16.0 MiB" if compress else "inflate to 16.8 MiB"
-    with pytest.raises(ValueError, match=message):
-        check_upload("big.mat", big, Limits(max_inflated_bytes=16 * MIB))
+    with pytest.raises(LimitError, match=r"above the limit of 16\.0 MiB"):
+        load_demos(big, name="big.mat", limits=Limits(max_inflated_bytes=16 * MIB))
+    studio = Studio()                                    # ... and in the studio, HTTP 413
+    limits = StudioLimits(max_request_bytes=32 * MIB,
+                          reader=reader_limits(16 * MIB, max_file_bytes=32 * MIB))
+    try:
+        resp = upload(create_app(studio, limits=limits).test_client(), big, "big.mat")
+    finally:
+        studio.close()
+    assert resp.status_code == 413
+    assert one_line_error(resp).startswith("big.mat: the inflated size of the variables")
+    assert one_line_error(resp).endswith("above the limit of 16.0 MiB; stableds studio "
+                                         "--max-inflated-mb changes it.")
 
 
 def test_ordinary_npz_upload_still_works(page):
@@ -309,7 +353,7 @@ def test_ordinary_npz_upload_still_works(page):
 
 def test_request_body_limit_is_413():
     studio = Studio()
-    client = create_app(studio, limits=Limits(max_request_bytes=64 * 1024)).test_client()
+    client = create_app(studio, limits=StudioLimits(max_request_bytes=64 * 1024)).test_client()
     try:
         resp = client.post("/api/demos.csv", json={"demos": DEMOS, "pad": "x" * 70_000})
         assert resp.status_code == 413
@@ -323,25 +367,34 @@ def test_request_body_limit_is_413():
 
 
 def test_json_parsing_limits():
-    limits = Limits(max_json_depth=4)
-    assert parse_json(b'{"a": [[1, 2]]}', limits) == {"a": [[1, 2]]}
-    with pytest.raises(ValueError, match="nests deeper than 4 levels"):
-        parse_json(b'{"a": [[[[1]]]]}', limits)
-    with pytest.raises(ValueError, match="nests deeper than 4 levels"):
-        parse_json(b"[" * 100_000 + b"]" * 100_000, limits)       # past the recursion limit
-    for text, reason in [(b'{"k": NaN}', "NaN is not a JSON number"),
-                         (b'{"k": -Infinity}', "-Infinity is not a JSON number"),
-                         (b'{"k": ' + b"9" * 5000 + b"}", "more than 4300 digits"),
+    limits = StudioLimits(reader=Limits(max_json_depth=4))
+    assert parse_body(b'{"a": [[1, 2]]}', limits) == {"a": [[1, 2]]}
+    deep = ("the request body: the JSON nesting depth is 5, above the limit of 4; the studio's "
+            "payloads nest 5 deep.")
+    with pytest.raises(RequestError) as info:
+        parse_body(b'{"a": [[[[1]]]]}', limits)
+    assert str(info.value) == deep
+    with pytest.raises(RequestError, match="the JSON nesting depth is 100,000"):
+        parse_body(b"[" * 100_000 + b"]" * 100_000, limits)       # past the recursion limit
+    for text, reason in [(b'{"k": NaN}', "the number NaN is outside the range"),
+                         (b'{"k": -Infinity}', "the number -Infinity is outside the range"),
+                         (b'{"k": 1e400}', "the number 1e400 is outside the range"),
+                         (b'{"k": ' + b"9" * 5000 + b"}", "the number 9999"),
                          (b"\xff\xfe", "not valid JSON"), (b"{", "not valid JSON")]:
-        with pytest.raises(ValueError, match=reason):
-            parse_json(text, limits)
+        with pytest.raises(RequestError, match=reason):
+            parse_body(text, limits)
     with pytest.raises(ValueError, match="max_json_depth must be a positive integer"):
         Limits(max_json_depth=0)
+    with pytest.raises(ValueError, match="max_filename_chars must be a positive integer"):
+        StudioLimits(max_filename_chars=0)
+    with pytest.raises(TypeError, match="reader must be a stableds.io.Limits"):
+        StudioLimits(reader={"max_json_depth": 4})
 
 
 # -- malformed payloads: 4xx with one line -------------------------------------------------------
 BAD_REQUESTS = [
-    ("deeply nested JSON", "/api/fit", {"data": "[" * 5000 + "]" * 5000}, 400, "nests deeper"),
+    ("deeply nested JSON", "/api/fit", {"data": "[" * 5000 + "]" * 5000}, 400,
+     "the JSON nesting depth is 5,000, above the limit of 32"),
     ("points as strings", "/api/fit",
      {"json": {"demos": [{"points": [["a", "b"]] * 3}], "method": "gmr"}}, 400,
      "demos[0].points must be a numeric array"),
@@ -350,15 +403,16 @@ BAD_REQUESTS = [
     ("ragged points", "/api/fit", {"json": {"demos": [{"points": [[0, 0], [1], [2, 2, 2]]}],
                                             "method": "gmr"}}, 400, "of equal length"),
     ("K = inf (1e400)", "/api/fit", {"data": '{"demos": [{"points": [[0,0],[1,1],[2,2]]}], '
-                                             '"method": "gmr", "k": 1e400}'}, 400, "got inf"),
+                                             '"method": "gmr", "k": 1e400}'}, 400,
+     "the number 1e400 is outside the range"),
     ("K = Infinity", "/api/fit", {"data": '{"demos": [], "method": "gmr", "k": Infinity}'}, 400,
-     "Infinity is not a JSON number"),
+     "the number Infinity is outside the range"),
     ("K = NaN", "/api/fit", {"data": '{"demos": [], "method": "gmr", "k": NaN}'}, 400,
-     "NaN is not a JSON number"),
+     "the number NaN is outside the range"),
     ("K negative", "/api/fit", {"json": {"demos": [{"points": PTS}], "method": "gmr", "k": -3}},
      400, "'k' must be"),
     ("K huge", "/api/fit", {"json": {"demos": [{"points": PTS}], "method": "gmr", "k": 10 ** 30}},
-     400, "'k' must be"),
+     400, "the number 1000000000000000000000000000000 is outside the range"),
     ("K a list", "/api/fit", {"json": {"demos": [{"points": PTS}], "method": "gmr",
                                        "k": list(range(1000))}}, 400, "'k' must be"),
     ("attractor as text", "/api/fit", {"json": {"demos": [{"points": PTS}], "method": "gmr",
@@ -595,8 +649,11 @@ def test_command_line_limits():
     add_studio_command(parser.add_subparsers(dest="command"), report=print)
     args = parser.parse_args(["studio", "--max-request-mb", "2", "--max-inflated-mb", "5",
                               "--max-jobs", "3"])
-    assert _limits_from_flags(args) == Limits(max_request_bytes=2 * MIB,
-                                              max_inflated_bytes=5 * MIB)
+    limits = _limits_from_flags(args)
+    assert limits == StudioLimits(max_request_bytes=2 * MIB,
+                                  reader=reader_limits(5 * MIB, max_file_bytes=2 * MIB))
+    assert limits.reader.max_inflated_bytes == 5 * MIB
+    assert limits.reader.max_elements == 5 * MIB // 8
     assert args.max_jobs == 3
     out = subprocess.run([sys.executable, "-m", "stableds", "studio", "--port", "0",
                           "--max-jobs", "0"], capture_output=True, text=True, timeout=120)
@@ -610,8 +667,9 @@ def test_readme_states_the_real_limits():
 
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     studio = " ".join(text.split("`stableds studio` serves", 1)[1].split("\n\n", 1)[0].split())
-    defaults = Limits()
+    defaults = StudioLimits()
     assert f"limited to {defaults.max_request_bytes // MIB} MiB (`--max-request-mb`)" in studio
-    assert f"upload to {defaults.max_inflated_bytes // MIB} MiB (`--max-inflated-mb`" in studio
+    inflated = defaults.reader.max_inflated_bytes // MIB
+    assert f"upload to {inflated} MiB (`--max-inflated-mb`" in studio
     assert f"At most {studio_session.MAX_PENDING_JOBS} fits are queued" in studio
     assert "DELETE /api/job/<id>" in studio and "HTTP 403" in studio and "HTTP 413" in studio

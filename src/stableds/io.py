@@ -34,6 +34,7 @@ before it allocates anything. The defaults, each a keyword of :class:`Limits`:
                                              ``.npz`` member, a model file's array)
 ``max_inflated_bytes``       1 GiB           sum of an ``.npz`` archive's uncompressed
                                              members, read from its zip directory first
+``max_archive_members``      10 000          members of an ``.npz`` archive (zip directory)
 ``max_json_depth``           64              nesting of a model file's JSON
 ``max_components``           10 000          mixture components K of a model file
 ``max_dims``                 1 000           state dimension d of a model file
@@ -43,7 +44,8 @@ Pass ``limits=Limits(max_file_bytes=...)`` to :func:`load`, :func:`model_from_js
 :func:`read_bytes` and :func:`stableds.data.load_demos`, or set the process default with
 :func:`use_limits` (a context manager). The command line reads the environment variables
 ``STABLEDS_MAX_FILE_BYTES``, ``STABLEDS_MAX_ELEMENTS``, ``STABLEDS_MAX_INFLATED_BYTES``,
-``STABLEDS_MAX_JSON_DEPTH``, ``STABLEDS_MAX_COMPONENTS`` and ``STABLEDS_MAX_DIMS``
+``STABLEDS_MAX_ARCHIVE_MEMBERS``, ``STABLEDS_MAX_JSON_DEPTH``, ``STABLEDS_MAX_COMPONENTS`` and
+``STABLEDS_MAX_DIMS``
 (:meth:`Limits.from_env`). Numbers in a model file must be finite float64 values (integers
 below 2⁶³), checked while the JSON is parsed.
 
@@ -144,7 +146,10 @@ class Limits:
     max_elements : int
         Most numbers in one array.
     max_inflated_bytes : int
-        Largest total uncompressed size of an ``.npz`` (zip) archive's members.
+        Largest total uncompressed size of an ``.npz`` (zip) archive's members (and of a
+        ``.mat`` file's variables).
+    max_archive_members : int
+        Most members of an ``.npz`` (zip) archive.
     max_json_depth : int
         Deepest nesting of ``[`` / ``{`` in a model file.
     max_components : int
@@ -156,6 +161,7 @@ class Limits:
     max_file_bytes: int = 1 << 30
     max_elements: int = 100_000_000
     max_inflated_bytes: int = 1 << 30
+    max_archive_members: int = 10_000
     max_json_depth: int = 64
     max_components: int = 10_000
     max_dims: int = 1_000
@@ -242,13 +248,19 @@ def _size_text(n: float) -> str:
 def limit_error(label: str, what: str, value: float, field: str, cap: int,
                 unit: str = "") -> LimitError:
     """The one message of a cap that a file exceeds: what, how much, the cap and how to raise
-    it (the keyword and the environment variable)."""
+    it (the keyword and the environment variable).
+
+    The error's ``field`` is the :class:`Limits` field and its ``summary`` the message without
+    the fix, for callers that set the limits themselves and say how to raise them (the
+    studio names its command line flags)."""
     shown = (lambda v: _size_text(v)) if unit == "bytes" else (lambda v: f"{v:,.0f}")
-    return LimitError(
-        f"{label}: {what} is {shown(value)}, above the limit of {shown(cap)} "
-        f"(Limits.{field}); the file is refused before it is read further. If you trust it, "
-        f"raise the limit: limits=Limits({field}=...) or the environment variable "
+    summary = f"{label}: {what} is {shown(value)}, above the limit of {shown(cap)}"
+    error = LimitError(
+        f"{summary} (Limits.{field}); the file is refused before it is read further. If you "
+        f"trust it, raise the limit: limits=Limits({field}=...) or the environment variable "
         f"{Limits.ENV_PREFIX}{field.upper()}.")
+    error.field, error.summary = field, summary
+    return error
 
 
 def check_file_size(n_bytes: int, *, label: str = "file", limits: Limits | None = None) -> None:
@@ -487,10 +499,14 @@ MAX_JSON_INT = 2**63 - 1
 _JSON_STRINGS = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
 
 
-def parse_json(text: str | bytes, *, source: str = "JSON", limits: Limits | None = None) -> Any:
+def parse_json(text: str | bytes, *, source: str = "JSON", limits: Limits | None = None,
+               fix: str = "the file was edited or is corrupted") -> Any:
     """Parse JSON with the caps of :class:`Limits`: nesting depth (checked on the text before
     parsing, so no ``RecursionError``), integers of magnitude ≤ 2⁶³−1 and finite floats
     (``1e400`` and ``NaN`` are refused, so no ``OverflowError`` later).
+
+    ``source`` names the text in messages and ``fix`` ends those about its content (the
+    studio parses request bodies with its own wording).
 
     Raises
     ------
@@ -508,8 +524,8 @@ def parse_json(text: str | bytes, *, source: str = "JSON", limits: Limits | None
 
     def number_error(literal: str) -> LimitError:
         return LimitError(f"{source}: the number {literal[:40]}{'...' if len(literal) > 40 else ''}"
-                          " is outside the range a model file may hold (finite float64, "
-                          f"integers of magnitude ≤ 2⁶³−1); the file was edited or is corrupted.")
+                          " is outside the range stableds reads from JSON (finite float64, "
+                          f"integers of magnitude ≤ 2⁶³−1; no NaN or Infinity); {fix}.")
 
     def parse_int(literal: str) -> int:
         if len(literal) > 20 or abs(int(literal)) > MAX_JSON_INT:
@@ -534,8 +550,7 @@ def parse_json(text: str | bytes, *, source: str = "JSON", limits: Limits | None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         where = f" ({exc.msg} at line {exc.lineno})" if isinstance(exc, json.JSONDecodeError) \
             else ""
-        raise ModelFileError(f"{source} is not valid JSON{where}; the file is corrupted or is "
-                             "not a stableds file.") from None
+        raise ModelFileError(f"{source} is not valid JSON{where}; {fix}.") from None
 
 
 def json_depth(raw: bytes) -> int:

@@ -103,6 +103,8 @@ variables) before anything large is allocated:
 * ``max_elements`` (10⁸): the shape in a ``.npy`` header, and in the header of every ``.npz``
   member, before its data is read (a header that claims 10¹¹ rows is refused at once); the
   cells of a CSV.
+* ``max_archive_members`` (10 000): the members of an ``.npz`` archive, counted in its zip
+  directory.
 * ``max_inflated_bytes`` (1 GiB): the sum of an ``.npz`` archive's uncompressed member sizes,
   read from the zip directory before any member is inflated (a zip bomb is refused at once);
   a member that inflates to more than its directory entry claims is refused while it is read.
@@ -923,8 +925,9 @@ def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
 
 def check_archive(data: bytes, *, label: str = "<bytes>", limits: Limits | None = None
                   ) -> zipfile.ZipFile:
-    """Open a zip (``.npz``) archive after checking its directory: the sum of the members'
-    uncompressed sizes must be at most ``limits.max_inflated_bytes``. Nothing is inflated.
+    """Open a zip (``.npz``) archive after checking its directory: at most
+    ``limits.max_archive_members`` members, whose uncompressed sizes sum to at most
+    ``limits.max_inflated_bytes``. Nothing is inflated.
 
     Returns
     -------
@@ -936,13 +939,19 @@ def check_archive(data: bytes, *, label: str = "<bytes>", limits: Limits | None 
     DataError
         Not a zip archive.
     LimitError
-        The members inflate to more than ``limits.max_inflated_bytes``.
+        More members than ``limits.max_archive_members``, or members that inflate to more
+        than ``limits.max_inflated_bytes``.
     """
     lim = current_limits(limits)
     try:
         archive = zipfile.ZipFile(BytesIO(data))
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
         raise _unreadable(label, "a NumPy .npz archive", exc) from None
+    n_members = len(archive.infolist())
+    if n_members > lim.max_archive_members:
+        archive.close()
+        raise limit_error(label, "the number of archive members", n_members,
+                          "max_archive_members", lim.max_archive_members)
     inflated = sum(info.file_size for info in archive.infolist())
     if inflated > lim.max_inflated_bytes:
         archive.close()

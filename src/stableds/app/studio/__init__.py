@@ -4,7 +4,8 @@ A small local web application (Flask, bound to 127.0.0.1) over the library's pub
 is imported only when the server is built; ``pip install 'stableds[studio]'`` installs it.
 Only the studio's own page can drive it (:mod:`~stableds.app.studio.security`: ``Host``,
 ``Origin`` and a per-launch token); request and upload sizes are limited
-(:class:`~stableds.app.studio.limits.Limits`); fits are queued (at most
+(:class:`~stableds.app.studio.limits.StudioLimits`; the content of
+uploads by the reader stack's :class:`stableds.io.Limits`); fits are queued (at most
 :data:`~stableds.app.studio.session.MAX_PENDING_JOBS`) and can be cancelled.
 
 >>> from stableds.app.studio import create_app   # doctest: +SKIP
@@ -12,7 +13,7 @@ Only the studio's own page can drive it (:mod:`~stableds.app.studio.security`: `
 """
 
 from .errors import BusyError, ConflictError, RequestError, TooLargeError, UnknownIdError
-from .limits import Limits
+from .limits import StudioLimits
 from .server import (
     DEFAULT_PORT,
     StudioUnavailableError,
@@ -34,7 +35,7 @@ __all__ = [
     "BusyError",
     "ConflictError",
     "TooLargeError",
-    "Limits",
+    "StudioLimits",
     "StudioUnavailableError",
     "DEFAULT_PORT",
 ]

@@ -36,15 +36,19 @@ def load_dataset(spec: Any) -> dict[str, Any]:
     return demos_payload(demos)
 
 
-def load_upload(filename: str, content: bytes) -> dict[str, Any]:
+def load_upload(filename: str, content: bytes, *, limits: Any = None) -> dict[str, Any]:
     """An uploaded demonstration file (.csv, .npy, .npz, .mat) as a demos payload.
 
-    The bytes go to the loader directly; messages name the file by ``filename``.
+    The bytes go to the loader directly, checked against ``limits`` (a
+    :class:`stableds.io.Limits`; the studio passes its ``StudioLimits.reader``) before
+    anything is inflated; messages name the file by ``filename``.
 
     Raises
     ------
+    LimitError
+        A cap of ``limits`` is exceeded (HTTP 413).
     DataError
-        Unsupported extension or any error of :func:`stableds.data.load_demos`.
+        Unsupported extension or any other error of :func:`stableds.data.load_demos`.
     """
     from ...data import load_demos
     from ...data.loaders import SUPPORTED_EXTENSIONS
@@ -54,7 +58,7 @@ def load_upload(filename: str, content: bytes) -> dict[str, Any]:
         raise DataError(f"{filename!r}: the studio reads {', '.join(SUPPORTED_EXTENSIONS)} "
                         "files; pick one of those.")
     name = f"{Path(filename).stem or 'upload'}{suffix}"
-    return demos_payload(load_demos(content, name=name))
+    return demos_payload(load_demos(content, name=name, limits=limits))
 
 
 @functools.lru_cache(maxsize=1)

@@ -8,8 +8,10 @@ Every request is checked first (:mod:`stableds.app.studio.security`): ``Host`` m
 studio's own address, a state-changing request must come from the studio's own page
 (``Origin`` / ``Referer``), and ``/api/`` requests must carry this launch's token, which the
 page receives injected into its HTML; otherwise HTTP 403. Sizes are limited
-(:class:`stableds.app.studio.limits.Limits`): request bodies, the inflated content of uploads,
-JSON nesting; over a limit, HTTP 413.
+(:class:`stableds.app.studio.limits.StudioLimits`): request bodies here, the content of uploads
+by the reader stack (:class:`stableds.io.Limits`; a reader's
+:class:`~stableds.exceptions.LimitError` is HTTP 413 with its message), JSON bodies by
+:func:`stableds.io.parse_json` (HTTP 400).
 
 Routes (all JSON unless noted; errors are ``{"error": "..."}``, one line, with status 400 for
 a malformed request, 403 for a refused one, 404 for an unknown id, 405 for a method a route
@@ -45,12 +47,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ...exceptions import SolverError, StableDSError
+from ...exceptions import LimitError, SolverError, StableDSError
 from . import datasets as _datasets
 from . import fitting as _fitting
 from . import payloads as _payloads
 from .errors import BusyError, ConflictError, RequestError, TooLargeError, UnknownIdError
-from .limits import MIB, Limits, check_upload, parse_json
+from .limits import (
+    MIB,
+    StudioLimits,
+    check_filename,
+    parse_body,
+    reader_limits,
+    studio_message,
+)
 from .security import TOKEN_HEADER, Guard, new_token, refusal
 from .session import MAX_PENDING_JOBS, Studio
 
@@ -81,7 +90,7 @@ def _flask() -> Any:
 
 
 def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
-               token: str | None = None, limits: Limits | None = None) -> Any:
+               token: str | None = None, limits: StudioLimits | None = None) -> Any:
     """The Flask application of the studio.
 
     Parameters
@@ -94,8 +103,8 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
     token : str, optional
         The API token (default: a new random one); ``app.config["STUDIO_GUARD"]`` holds it
         with the address (:class:`~stableds.app.studio.security.Guard`).
-    limits : Limits, optional
-        Size limits (default :class:`~stableds.app.studio.limits.Limits()`);
+    limits : StudioLimits, optional
+        Size limits (default :class:`~stableds.app.studio.limits.StudioLimits()`);
         ``app.config["STUDIO_LIMITS"]``.
 
     Returns
@@ -112,7 +121,7 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
     flask = _flask()
     from werkzeug.exceptions import HTTPException
 
-    limits = limits if limits is not None else Limits()
+    limits = limits if limits is not None else StudioLimits()
     app = flask.Flask("stableds.app.studio", static_folder=str(STATIC_DIR),
                       static_url_path="/static")
     app.config.update(MAX_CONTENT_LENGTH=limits.max_request_bytes, SEND_FILE_MAX_AGE_DEFAULT=0,
@@ -130,7 +139,7 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
         if request.mimetype != "application/json":
             raise RequestError(f"the request body must be JSON (Content-Type: application/json); "
                                f"got {_payloads.shown(request.mimetype or 'no Content-Type')}.")
-        return parse_json(request.get_data(cache=False), app.config["STUDIO_LIMITS"])
+        return parse_body(request.get_data(cache=False), app.config["STUDIO_LIMITS"])
 
     @app.before_request
     def _guard() -> Any:
@@ -164,6 +173,10 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
     @app.errorhandler(TooLargeError)
     def _too_large(exc: TooLargeError) -> Any:
         return error(str(exc), 413)
+
+    @app.errorhandler(LimitError)
+    def _reader_limit(exc: LimitError) -> Any:
+        return error(studio_message(exc), 413)
 
     @app.errorhandler(UnknownIdError)
     def _unknown(exc: UnknownIdError) -> Any:
@@ -233,8 +246,9 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
         if file is None:
             raise RequestError("upload a file in the form field 'file'.")
         name, content = file.filename or "upload.csv", file.read()
-        check_upload(name, content, app.config["STUDIO_LIMITS"])
-        return flask.jsonify(_datasets.load_upload(name, content))
+        limits = app.config["STUDIO_LIMITS"]
+        check_filename(name, limits)
+        return flask.jsonify(_datasets.load_upload(name, content, limits=limits.reader))
 
     @app.post("/api/fit")
     def fit() -> Any:
@@ -287,7 +301,7 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
 
 
 def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None,
-                       limits: Limits | None = None) -> tuple[Any, str]:
+                       limits: StudioLimits | None = None) -> tuple[Any, str]:
     """A threaded WSGI server for the studio on 127.0.0.1, listening but not yet serving.
 
     Call ``server.serve_forever()`` to serve (``server.shutdown()`` from another thread stops
@@ -298,8 +312,8 @@ def make_studio_server(port: int = DEFAULT_PORT, *, studio: Studio | None = None
     port : int
         TCP port; 0 picks a free one.
     studio : Studio, optional
-    limits : Limits, optional
-        Size limits (:class:`~stableds.app.studio.limits.Limits`).
+    limits : StudioLimits, optional
+        Size limits (:class:`~stableds.app.studio.limits.StudioLimits`).
 
     Returns
     -------
@@ -352,7 +366,7 @@ def _check_port_free(port: int) -> None:
 
 
 def serve(*, port: int = DEFAULT_PORT, report: Callable[[str], Any],
-          open_browser: bool = False, quiet: bool = True, limits: Limits | None = None,
+          open_browser: bool = False, quiet: bool = True, limits: StudioLimits | None = None,
           max_pending: int = MAX_PENDING_JOBS) -> None:
     """Serve the studio on ``http://127.0.0.1:PORT/`` until interrupted (Ctrl-C).
 
@@ -366,8 +380,8 @@ def serve(*, port: int = DEFAULT_PORT, report: Callable[[str], Any],
         Also open the page in the default web browser.
     quiet : bool
         Do not log every request.
-    limits : Limits, optional
-        Size limits (:class:`~stableds.app.studio.limits.Limits`).
+    limits : StudioLimits, optional
+        Size limits (:class:`~stableds.app.studio.limits.StudioLimits`).
     max_pending : int
         Most fits queued or running at once (more get HTTP 429).
 
@@ -413,13 +427,13 @@ def add_studio_command(subparsers: Any, *, report: Callable[[str], Any]) -> argp
                    help=f"TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0 = any free port)")
     p.add_argument("--open", action="store_true", dest="open_browser",
                    help="also open the page in the default web browser")
-    defaults = Limits()
+    defaults = StudioLimits()
     p.add_argument("--max-request-mb", type=int, default=defaults.max_request_bytes // MIB,
                    metavar="MB", help="largest request body or upload as sent, in MiB "
                    f"(default {defaults.max_request_bytes // MIB})")
-    p.add_argument("--max-inflated-mb", type=int, default=defaults.max_inflated_bytes // MIB,
-                   metavar="MB", help="largest inflated content of an .npz/.npy upload, in "
-                   f"MiB (default {defaults.max_inflated_bytes // MIB})")
+    p.add_argument("--max-inflated-mb", type=int, default=defaults.reader.max_inflated_bytes // MIB,
+                   metavar="MB", help="largest inflated content of an .npz/.npy/.mat upload, "
+                   f"in MiB (default {defaults.reader.max_inflated_bytes // MIB})")
     p.add_argument("--max-jobs", type=int, default=MAX_PENDING_JOBS, metavar="N",
                    help=f"most fits queued or running at once (default {MAX_PENDING_JOBS}; "
                    "more are refused with HTTP 429)")
@@ -436,10 +450,11 @@ def _positive(value: int, flag: str) -> int:
     return value
 
 
-def _limits_from_flags(args: argparse.Namespace) -> Limits:
-    return Limits(
-        max_request_bytes=_positive(args.max_request_mb, "--max-request-mb") * MIB,
-        max_inflated_bytes=_positive(args.max_inflated_mb, "--max-inflated-mb") * MIB)
+def _limits_from_flags(args: argparse.Namespace) -> StudioLimits:
+    request = _positive(args.max_request_mb, "--max-request-mb") * MIB
+    inflated = _positive(args.max_inflated_mb, "--max-inflated-mb") * MIB
+    return StudioLimits(max_request_bytes=request,
+                        reader=reader_limits(inflated, max_file_bytes=request))
 
 
 def _page_client_class() -> type:
