@@ -273,6 +273,18 @@ def test_array_headers_that_claim_too_much_are_refused(page):
     resp = upload(page, small.getvalue(), "big.npz")
     assert resp.status_code == 413 and "'positions.npy': the array shape (100000000000, 2)" \
         in one_line_error(resp)
+    short = npy_bytes((1000, 2), bytes(64))               # under the caps, but truncated
+    for content, name in [(short, "short.npy"), (_zipped(short), "short.npz")]:
+        resp = upload(page, content, name)
+        assert resp.status_code == 422 and "the header declares 16,000 bytes of data " \
+            "(shape (1000, 2), float64) but only 64 follow"  in one_line_error(resp), resp.json
+
+
+def _zipped(member: bytes) -> bytes:
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as archive:
+        archive.writestr("positions.npy", member)
+    return out.getvalue()
 
 
 def test_archive_members_are_counted():

@@ -887,19 +887,25 @@ def _object_array_error(label: str, what: str) -> DataError:
 
 
 def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
-                     limits: Limits | None = None) -> tuple[tuple[int, ...], np.dtype]:
+                     limits: Limits | None = None, size: int | None = None
+                     ) -> tuple[tuple[int, ...], np.dtype]:
     """Shape and dtype from a ``.npy`` header, refused before any data is read if the shape
-    holds more than ``limits.max_elements`` numbers.
+    holds more than ``limits.max_elements`` numbers, or more bytes than the file holds.
 
     Parameters
     ----------
     data : bytes or binary file object
-        The ``.npy`` content, or a file positioned at its start (only the header is read).
+        The ``.npy`` content, or a file positioned at its start (only the header is read; a
+        file object must have ``tell``).
+    size : int, optional
+        Bytes of the whole ``.npy`` (default: ``len(data)`` for bytes; unchecked for a file
+        object without it).
 
     Raises
     ------
     DataError
-        Not a ``.npy`` header.
+        Not a ``.npy`` header, or one that declares more data than the file holds (NumPy
+        would allocate the declared array before finding it short).
     LimitError
         The header claims more than ``limits.max_elements`` elements.
     """
@@ -920,6 +926,12 @@ def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
     if n > cap:
         raise limit_error(label, f"the array shape {tuple(shape)} (elements)", n,
                           "max_elements", cap)
+    if size is None and fh is not data:
+        size = len(data)
+    if size is not None and not dtype.hasobject and n * dtype.itemsize > size - fh.tell():
+        raise _unreadable(label, "a NumPy .npy file",
+                          f"the header declares {n * dtype.itemsize:,} bytes of data (shape "
+                          f"{tuple(shape)}, {dtype}) but only {size - fh.tell():,} follow")
     return tuple(shape), dtype
 
 
@@ -966,12 +978,16 @@ class _BoundedReader:
     member whose stream inflates beyond what the directory claims is stopped."""
 
     def __init__(self, fh: Any, budget: int, label: str) -> None:
-        self._fh, self._left, self._label = fh, budget, label
+        self._fh, self._left, self._label, self._read = fh, budget, label, 0
+
+    def tell(self) -> int:
+        return self._read
 
     def read(self, n: int = -1) -> bytes:
         want = self._left + 1 if n is None or n < 0 else min(n, self._left + 1)
         chunk = self._fh.read(want)
         self._left -= len(chunk)
+        self._read += len(chunk)
         if self._left < 0:
             raise DataError(f"{self._label} inflates to more than its zip directory says; the "
                             "archive is corrupt or hostile and is refused.")
@@ -996,7 +1012,7 @@ def read_npz_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, *, label: s
     what = f"{label}: member {info.filename!r}"
     with archive.open(info) as raw:
         fh = _BoundedReader(raw, info.file_size, what)
-        shape, dtype = check_npy_header(fh, label=what, limits=limits)
+        shape, dtype = check_npy_header(fh, label=what, limits=limits, size=info.file_size)
         if dtype.hasobject:
             raise _object_array_error(label, f"key {info.filename.removesuffix('.npy')!r}")
         with archive.open(info) as again:
