@@ -103,6 +103,8 @@ variables) before anything large is allocated:
 * ``max_elements`` (10⁸): the shape in a ``.npy`` header, and in the header of every ``.npz``
   member, before its data is read (a header that claims 10¹¹ rows is refused at once); the
   cells of a CSV.
+* ``max_archive_members`` (10 000): the members of an ``.npz`` archive, counted in its zip
+  directory.
 * ``max_inflated_bytes`` (1 GiB): the sum of an ``.npz`` archive's uncompressed member sizes,
   read from the zip directory before any member is inflated (a zip bomb is refused at once);
   a member that inflates to more than its directory entry claims is refused while it is read.
@@ -885,19 +887,25 @@ def _object_array_error(label: str, what: str) -> DataError:
 
 
 def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
-                     limits: Limits | None = None) -> tuple[tuple[int, ...], np.dtype]:
+                     limits: Limits | None = None, size: int | None = None
+                     ) -> tuple[tuple[int, ...], np.dtype]:
     """Shape and dtype from a ``.npy`` header, refused before any data is read if the shape
-    holds more than ``limits.max_elements`` numbers.
+    holds more than ``limits.max_elements`` numbers, or more bytes than the file holds.
 
     Parameters
     ----------
     data : bytes or binary file object
-        The ``.npy`` content, or a file positioned at its start (only the header is read).
+        The ``.npy`` content, or a file positioned at its start (only the header is read; a
+        file object must have ``tell``).
+    size : int, optional
+        Bytes of the whole ``.npy`` (default: ``len(data)`` for bytes; unchecked for a file
+        object without it).
 
     Raises
     ------
     DataError
-        Not a ``.npy`` header.
+        Not a ``.npy`` header, or one that declares more data than the file holds (NumPy
+        would allocate the declared array before finding it short).
     LimitError
         The header claims more than ``limits.max_elements`` elements.
     """
@@ -918,13 +926,20 @@ def check_npy_header(data: bytes | Any, *, label: str = "<bytes>",
     if n > cap:
         raise limit_error(label, f"the array shape {tuple(shape)} (elements)", n,
                           "max_elements", cap)
+    if size is None and fh is not data:
+        size = len(data)
+    if size is not None and not dtype.hasobject and n * dtype.itemsize > size - fh.tell():
+        raise _unreadable(label, "a NumPy .npy file",
+                          f"the header declares {n * dtype.itemsize:,} bytes of data (shape "
+                          f"{tuple(shape)}, {dtype}) but only {size - fh.tell():,} follow")
     return tuple(shape), dtype
 
 
 def check_archive(data: bytes, *, label: str = "<bytes>", limits: Limits | None = None
                   ) -> zipfile.ZipFile:
-    """Open a zip (``.npz``) archive after checking its directory: the sum of the members'
-    uncompressed sizes must be at most ``limits.max_inflated_bytes``. Nothing is inflated.
+    """Open a zip (``.npz``) archive after checking its directory: at most
+    ``limits.max_archive_members`` members, whose uncompressed sizes sum to at most
+    ``limits.max_inflated_bytes``. Nothing is inflated.
 
     Returns
     -------
@@ -936,13 +951,19 @@ def check_archive(data: bytes, *, label: str = "<bytes>", limits: Limits | None 
     DataError
         Not a zip archive.
     LimitError
-        The members inflate to more than ``limits.max_inflated_bytes``.
+        More members than ``limits.max_archive_members``, or members that inflate to more
+        than ``limits.max_inflated_bytes``.
     """
     lim = current_limits(limits)
     try:
         archive = zipfile.ZipFile(BytesIO(data))
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
         raise _unreadable(label, "a NumPy .npz archive", exc) from None
+    n_members = len(archive.infolist())
+    if n_members > lim.max_archive_members:
+        archive.close()
+        raise limit_error(label, "the number of archive members", n_members,
+                          "max_archive_members", lim.max_archive_members)
     inflated = sum(info.file_size for info in archive.infolist())
     if inflated > lim.max_inflated_bytes:
         archive.close()
@@ -957,12 +978,16 @@ class _BoundedReader:
     member whose stream inflates beyond what the directory claims is stopped."""
 
     def __init__(self, fh: Any, budget: int, label: str) -> None:
-        self._fh, self._left, self._label = fh, budget, label
+        self._fh, self._left, self._label, self._read = fh, budget, label, 0
+
+    def tell(self) -> int:
+        return self._read
 
     def read(self, n: int = -1) -> bytes:
         want = self._left + 1 if n is None or n < 0 else min(n, self._left + 1)
         chunk = self._fh.read(want)
         self._left -= len(chunk)
+        self._read += len(chunk)
         if self._left < 0:
             raise DataError(f"{self._label} inflates to more than its zip directory says; the "
                             "archive is corrupt or hostile and is refused.")
@@ -987,7 +1012,7 @@ def read_npz_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, *, label: s
     what = f"{label}: member {info.filename!r}"
     with archive.open(info) as raw:
         fh = _BoundedReader(raw, info.file_size, what)
-        shape, dtype = check_npy_header(fh, label=what, limits=limits)
+        shape, dtype = check_npy_header(fh, label=what, limits=limits, size=info.file_size)
         if dtype.hasobject:
             raise _object_array_error(label, f"key {info.filename.removesuffix('.npy')!r}")
         with archive.open(info) as again:
