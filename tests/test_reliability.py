@@ -412,6 +412,18 @@ def test_fit_on_a_real_full_tmpfs_exits_2_and_keeps_the_old_file(gmr_file, tmp_p
     assert "No space left on device (ENOSPC)" in one_error_line(proc.stderr)
 
 
+def _disk_full_for(monkeypatch, failing) -> None:
+    """Staging a file for which ``failing(path)`` is true raises ENOSPC (a full disk)."""
+    real_stage = sio._stage_file
+
+    def stage(path, data):
+        if failing(path):
+            raise OSError(28, "No space left on device")
+        return real_stage(path, data)
+
+    monkeypatch.setattr(sio, "_stage_file", stage)
+
+
 def test_simulate_whose_figure_fails_writes_nothing(gmr_file, tmp_path, monkeypatch, capsys):
     import stableds.plotting as plotting
 
@@ -426,14 +438,7 @@ def test_simulate_whose_figure_fails_writes_nothing(gmr_file, tmp_path, monkeypa
     assert sorted(os.listdir(tmp_path)) == []
     monkeypatch.undo()
     # a figure whose write fails (after the CSV was staged): neither file appears
-    real_stage = sio._stage_file
-
-    def stage(path, data):
-        if path.suffix == ".png":
-            raise OSError(28, "No space left on device")
-        return real_stage(path, data)
-
-    monkeypatch.setattr(sio, "_stage_file", stage)
+    _disk_full_for(monkeypatch, lambda path: path.suffix == ".png")
     code, _, err = run(capsys, "simulate", str(gmr_file), "--start", "1,1", "-o", str(csv),
                        "--figure", str(fig))
     assert code == 2 and "cannot write" in one_error_line(err) and "run.png" in err
@@ -710,14 +715,7 @@ def test_robot_outputs_are_written_as_one(tmp_path, monkeypatch):
     written = robot.write_arm_runs(runs, folder)
     assert [p.name for p in written][0] == "runs.csv" and len(written) == 5
     old = {p.name: p.read_bytes() for p in folder.iterdir()}
-    real_stage = sio._stage_file
-
-    def stage(path, data):
-        if path.name == "tracking.png":
-            raise OSError(28, "No space left on device")
-        return real_stage(path, data)
-
-    monkeypatch.setattr(sio, "_stage_file", stage)
+    _disk_full_for(monkeypatch, lambda path: path.name == "tracking.png")
     monkeypatch.setattr(robot, "arm_runs_csv", lambda runs: "run,t\n2,0.5\n")
     with pytest.raises(WriteError, match="No space left"):
         robot.write_arm_runs(runs, folder, overwrite=True)

@@ -184,6 +184,11 @@ class DynamicalSystem(BaseEstimator):
             Malformed data (see :meth:`Demonstrations.from_arrays`), no attractor, or a
             ``max_samples`` below 3 per demonstration.
         """
+        if self._needs_paths and not isinstance(X, Demonstrations):
+            raise DataError(
+                f"{type(self).__name__} learns whole demonstrated paths, so it needs "
+                "Demonstrations, not stacked (X, y) arrays; build them with "
+                "Demonstrations.from_arrays(positions, dt=..., attractor=...).")
         with reporting(progress):
             Xs, Xd, target, demo_obj, limit = _training_data(X, y, attractor, max_samples)
             self.__dict__.pop("fit_info_", None)

@@ -29,7 +29,7 @@ from .._validation import (
     check_random_state,
 )
 from ..demos import Demonstrations
-from ..exceptions import DataError, ModelFileError
+from ..exceptions import ModelFileError
 from ..math.diffeo import (
     CouplingMaps,
     coupling_forward,
@@ -161,11 +161,6 @@ class DiffeoDS(DynamicalSystem):
         else:
             check_positive_float(self.rate, "rate")
         rng = check_random_state(self.random_state)
-        if demos is None:
-            raise DataError(
-                "DiffeoDS matches whole demonstrated paths, so it needs Demonstrations, not "
-                "stacked (X, X_dot) arrays; build them with Demonstrations.from_arrays("
-                "positions, dt=..., attractor=...).")
         check_convergent_data(X, X_dot, attractor, demos)
         t0 = time.perf_counter()
         T = demos.longest_duration

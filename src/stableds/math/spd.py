@@ -25,6 +25,13 @@ def nearest_spd(M: np.ndarray, *, min_eig: float = 1e-9) -> np.ndarray:
     return symmetrize((V * w[..., None, :]) @ np.swapaxes(V, -1, -2))
 
 
+def scaled_reg_covar(X: np.ndarray, reg_covar: float) -> float:
+    """``reg_covar`` × the mean per-coordinate variance of ``X`` (N, d) (1 if X is constant):
+    a covariance regularization relative to the data's scale, so a default means the same in
+    any unit."""
+    return reg_covar * (float(np.mean(np.var(X, axis=0))) or 1.0)
+
+
 def regularize_covariances(covariances: np.ndarray, reg: float) -> np.ndarray:
     """Symmetrize and add ``reg`` to the diagonal of each (K, d, d) covariance."""
     cov = symmetrize(np.asarray(covariances, dtype=float))

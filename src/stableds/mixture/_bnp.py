@@ -15,7 +15,7 @@ import numpy as np
 
 from .._validation import as_points, check_is_fitted, check_positive_float, check_random_state
 from ..math.gaussian import log_responsibilities
-from ..math.spd import regularize_covariances
+from ..math.spd import regularize_covariances, scaled_reg_covar
 from ._niw import NIWPrior, default_niw_prior
 from .consistency import check_trajectory_data, direction_spread
 
@@ -86,8 +86,7 @@ class BayesianMixture:
 
     def _regularized(self, X: np.ndarray, covariances: np.ndarray) -> np.ndarray:
         """``reg_covar`` × the mean variance of X added to every covariance diagonal."""
-        scale = float(np.mean(np.var(X, axis=0))) or 1.0
-        return regularize_covariances(covariances, self.reg_covar * scale)
+        return regularize_covariances(covariances, scaled_reg_covar(X, self.reg_covar))
 
     def _set_mixture(self, V: np.ndarray, weights: np.ndarray, means: np.ndarray,
                      covariances: np.ndarray, labels: np.ndarray, *, n_iter: int,

@@ -16,7 +16,7 @@ import numpy as np
 
 from .._validation import check_positive_float, check_positive_int, check_random_state
 from ..math.gaussian import log_responsibilities
-from ..math.spd import regularize_covariances
+from ..math.spd import regularize_covariances, scaled_reg_covar
 from .consistency import check_trajectory_data, direction_spread
 
 __all__ = ["DPGMM"]
@@ -82,8 +82,7 @@ class DPGMM:
         if alpha is not None:
             alpha = check_positive_float(alpha, "weight_concentration_prior")
         min_weight = check_positive_float(self.min_weight, "min_weight", allow_zero=True)
-        reg = check_positive_float(self.reg_covar, "reg_covar") * (
-            float(np.mean(np.var(X, axis=0))) or 1.0)
+        reg = scaled_reg_covar(X, check_positive_float(self.reg_covar, "reg_covar"))
         rng = check_random_state(self.random_state)
         est = BayesianGaussianMixture(
             n_components=k, covariance_type="full",

@@ -18,7 +18,7 @@ from .._validation import (
 )
 from ..exceptions import ConvergenceWarning, DataError
 from ..math.gaussian import gaussian_log_pdf, log_responsibilities
-from ..math.spd import regularize_covariances
+from ..math.spd import regularize_covariances, scaled_reg_covar
 
 CRITERIA = ("bic", "aic")
 
@@ -115,8 +115,7 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
             )
         candidates = [k]
     # Regularization relative to the data scale keeps the default meaningful in any unit.
-    scale = float(np.mean(np.var(X, axis=0))) or 1.0
-    reg = reg_covar * scale
+    reg = scaled_reg_covar(X, reg_covar)
     root = _seed_root(random_state)
 
     def best_of_restarts(k: int) -> EMResult:

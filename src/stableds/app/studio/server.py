@@ -166,37 +166,18 @@ def create_app(studio: Studio | None = None, *, port: int = DEFAULT_PORT,
         return flask.Response(text, mimetype=mimetype,
                               headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
-    @app.errorhandler(RequestError)
-    def _bad_request(exc: RequestError) -> Any:
-        return error(str(exc), 400)
+    # One status per kind of refusal, the most specific class first (by the exception's MRO,
+    # as Flask picks handlers): LimitError, a ValueError, gets 413, other ValueErrors 422. The
+    # message is the exception's; a reader limit's names the studio's flag.
+    statuses = {RequestError: 400, TooLargeError: 413, LimitError: 413, UnknownIdError: 404,
+                ConflictError: 409, BusyError: 429, ValueError: 422, SolverError: 422}
 
-    @app.errorhandler(TooLargeError)
-    def _too_large(exc: TooLargeError) -> Any:
-        return error(str(exc), 413)
+    def refused(exc: Exception) -> Any:
+        status = next(statuses[c] for c in type(exc).__mro__ if c in statuses)
+        return error(studio_message(exc) if isinstance(exc, LimitError) else str(exc), status)
 
-    @app.errorhandler(LimitError)
-    def _reader_limit(exc: LimitError) -> Any:
-        return error(studio_message(exc), 413)
-
-    @app.errorhandler(UnknownIdError)
-    def _unknown(exc: UnknownIdError) -> Any:
-        return error(str(exc), 404)
-
-    @app.errorhandler(ConflictError)
-    def _conflict(exc: ConflictError) -> Any:
-        return error(str(exc), 409)
-
-    @app.errorhandler(BusyError)
-    def _busy(exc: BusyError) -> Any:
-        return error(str(exc), 429)
-
-    @app.errorhandler(ValueError)
-    def _unprocessable(exc: ValueError) -> Any:
-        return error(str(exc), 422)
-
-    @app.errorhandler(SolverError)
-    def _solver(exc: SolverError) -> Any:
-        return error(str(exc), 422)
+    for kind in statuses:
+        app.register_error_handler(kind, refused)
 
     @app.errorhandler(HTTPException)
     def _http(exc: HTTPException) -> Any:
