@@ -1,6 +1,13 @@
-"""Real-time figures of the pose DS (position + orientation) on the built-in pose6d set.
+"""Real-time figures of the pose DS (position + orientation) and its coupling.
 
-Run:  python benchmarks/bench_pose.py [--quick]
+Run:  python benchmarks/bench_pose.py [--quick] [--coupling-only] [--data SPEC ...]
+                                      [--figures DIR]
+
+The real-time figures are measured on the first dataset (default builtin:pose6d); the
+coupling section runs on every dataset (default builtin:pose6d and the two RoboTasks
+recordings, builtin:robottasks-pouring and builtin:robottasks-openbox) and writes one figure
+per dataset, position and orientation error against time for both couplings, to DIR (default
+benchmarks/pose).
 
 Prints
 * fit time of PoseDS (default learners, or small fixed-K learners with --quick);
@@ -15,7 +22,8 @@ Prints
   and the orientation reach their tolerances and their gap |T_p − T_o| / max(T_p, T_o), and
   the orientation accuracy along the path against the demonstrations: angular-velocity RMSE
   at the demo samples and the orientation (and position) error between reproduction and
-  demonstration at matched times (:func:`stableds.metrics.time_aligned`).
+  demonstration at matched times (:func:`stableds.metrics.time_aligned`), and the clock
+  rate σ at the demonstration samples (quantiles; σ = 1 leaves the fitted orientation field).
 """
 
 from __future__ import annotations
@@ -24,19 +32,24 @@ import argparse
 import time
 import timeit
 import warnings
+from pathlib import Path
 
 import numpy as np
 
-from stableds.data.pose import make_pose_dataset
+from stableds.data import length_unit, load_data
 from stableds.ds.lpvds import LPVDS
 from stableds.ds.pose import PoseDS
 from stableds.ds.spaces import PoseSpace
 from stableds.math import quaternion as quat
 from stableds.metrics import pose_time_to_tolerance, time_aligned
+from stableds.plotting import plot_pose_errors
 from stableds.rollout import rollout
 
+DATASETS = ("builtin:pose6d", "builtin:robottasks-pouring", "builtin:robottasks-openbox")
 
-def coupling_section(model: PoseDS, demos) -> None:
+
+def coupling_section(model: PoseDS, demos, figure: Path | None = None,
+                     unit: str | None = None) -> None:
     data = model.to_dict()
     data["params"]["coupling"] = "none"
     variants = {"time": model if model.coupling == "time" else None,
@@ -45,8 +58,15 @@ def coupling_section(model: PoseDS, demos) -> None:
         data["params"]["coupling"] = "time"
         variants["time"] = PoseDS.from_dict(data)
     angular = np.concatenate(demos.angular_velocities)
+    free = variants["none"].predict(demos.X)
+    sigma = variants["time"].clock_rate(demos.X, free)
+    print(f"clock rate σ at the {len(sigma)} demo samples (coupling=time): quantiles 5/25/50/"
+          f"75/95 % = {np.round(np.quantile(sigma, [0.05, 0.25, 0.5, 0.75, 0.95]), 3).tolist()}")
+    results = {}
     for name, m in variants.items():
+        t0 = time.process_time()
         res = rollout(m, demos.starts, dt=demos.dt, max_steps=20000, tol=m.position_tol)
+        results[f"coupling={name}"] = res
         gaps, arrivals = [], []
         for t, X in zip(res.times, res.positions, strict=True):
             pos, ang = PoseSpace.errors(X, res.target)
@@ -61,33 +81,61 @@ def coupling_section(model: PoseDS, demos) -> None:
                                   zip(aligned, demos.positions, strict=True)])
         omega = m.predict(demos.X)[:, 3:]
         rmse = quat.angular_velocity_rmse(omega, angular)
+        shown = " ".join(f"({a:.2f}, {b:.2f})" for a, b in arrivals)
         print(f"coupling={name}: rate {m.stability_certificate().rate:.4f} 1/s, arrival "
-              f"(position, orientation) s = {[tuple(np.round(a, 2)) for a in arrivals]}; gap "
-              f"max {max(gaps):.3f}, mean {np.mean(gaps):.3f}; angular-velocity RMSE "
-              f"{rmse:.4f} rad/s; orientation error at matched times mean "
-              f"{np.degrees(ang_err.mean()):.2f} deg, max {np.degrees(ang_err.max()):.2f} deg; "
-              f"position error mean {1000 * pos_err.mean():.1f} mm")
+              f"(position, orientation) s = {shown}; gap max {max(gaps):.3f}, mean "
+              f"{np.mean(gaps):.3f}; angular-velocity RMSE {rmse:.4f} rad/s; orientation "
+              f"error at matched times mean {np.degrees(ang_err.mean()):.2f} deg, max "
+              f"{np.degrees(ang_err.max()):.2f} deg; position error mean "
+              f"{1000 * pos_err.mean():.1f} mm ({time.process_time() - t0:.1f} s CPU)")
+    if figure is not None:
+        fig = plot_pose_errors(results, demos, position_tol=model.position_tol,
+                               angle_tol=model.angle_tol, unit=unit,
+                               title=f"{demos.name}: rollouts from the demo starts")
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(figure, dpi=90)
+        print(f"wrote {figure}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fixed K=3 learners (fast fit)")
+    parser.add_argument("--coupling-only", action="store_true",
+                        help="skip the real-time figures; only the coupling section")
+    parser.add_argument("--data", nargs="+", default=list(DATASETS), metavar="SPEC",
+                        help="pose datasets (default: %(default)s)")
+    parser.add_argument("--figures", default=str(Path(__file__).parent / "pose"),
+                        metavar="DIR", help="folder of the coupling figures ('' for none)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    demos = make_pose_dataset()
-    if args.quick:
+    for k, spec in enumerate(args.data):
+        demos = load_data(spec, kind="pose")
+        model = fit(demos, args.quick)
+        if k == 0 and not args.coupling_only:
+            real_time_section(model, demos)
+        figure = (Path(args.figures) / f"coupling_{spec.partition(':')[2] or spec}.png"
+                  if args.figures else None)
+        coupling_section(model, demos, figure, length_unit(spec))
+
+
+def fit(demos, quick: bool) -> PoseDS:
+    if quick:
         model = PoseDS(position_learner=LPVDS(constraint="pqlf", n_components=3),
                        orientation_learner=LPVDS(constraint="qlf", n_components=3))
     else:
         model = PoseDS()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.fit(demos)
-    print(f"fit PoseDS({'K=3' if args.quick else 'defaults'}) on pose6d "
-          f"({demos.n_demos} demos, {demos.n_samples} samples): "
-          f"{time.perf_counter() - t0:.2f} s; K_position={model.position_.n_components_}, "
+    print(f"fit PoseDS({'K=3' if quick else 'defaults'}) on {demos.name} "
+          f"({demos.n_demos} demos, {demos.n_samples} samples, dt {demos.dt:.4g} s): "
+          f"{time.perf_counter() - t0:.2f} s wall, {time.process_time() - c0:.2f} s CPU; "
+          f"K_position={model.position_.n_components_}, "
           f"K_orientation={model.orientation_.learner_.n_components_}; "
           f"certificate holds: {model.stability_certificate().holds}")
+    return model
 
+
+def real_time_section(model: PoseDS, demos) -> None:
     x = demos.starts[0].copy()
     runs = timeit.repeat(lambda: model.predict(x), number=200, repeat=200)
     long = timeit.timeit(lambda: model.predict(x), number=20000)
@@ -132,7 +180,6 @@ def main() -> None:
     angles = np.rad2deg(quat.angle(q0, model.attractor_[3:]))
     print(f"random starts (initial angles {angles.min():.0f}-{angles.max():.0f} deg): "
           f"{int(res.converged.sum())}/{res.n_starts} converged")
-    coupling_section(model, demos)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,9 @@ def test_unknown_names_are_rejected_up_front():
         expand_datasets(["builtin:nope"])
     assert len(expand_datasets(["lasa:single"])) == 26
     assert len(expand_datasets(["lasa:all"])) == 30
+    # the pose sets (pose6d, the RoboTasks recordings) are not position benchmarks
+    assert expand_datasets(["builtin:all"]) == ["builtin:spiral2d", "builtin:sshape2d",
+                                                "builtin:thesis3d"]
 
 
 def test_failure_is_recorded_and_run_goes_on():

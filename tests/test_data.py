@@ -3,6 +3,7 @@
 import importlib.util
 import sys
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -16,12 +17,14 @@ from stableds.data import (
     builtin_names,
     lasa_names,
     lasa_single_pattern_names,
+    length_unit,
     load_builtin,
     load_data,
     load_demos,
     load_lasa,
 )
 from stableds.exceptions import DataError
+from stableds.math.quaternion import angle as quat_angle
 
 THESIS_TARGET = np.array([17.0, -31.0, -13.0])
 THESIS_TABLE = np.array([
@@ -326,8 +329,66 @@ def test_lasa_bad_arguments():
 
 
 # -- built-in datasets -------------------------------------------------------------------------
+ALL_BUILTINS = ["pose6d", "robottasks-openbox", "robottasks-pouring", "spiral2d", "sshape2d",
+                "thesis3d"]
+
+
 def test_builtin_names():
-    assert builtin_names() == ["pose6d", "spiral2d", "sshape2d", "thesis3d"]
+    assert builtin_names() == ALL_BUILTINS
+    assert builtin_names(kind="position") == ["spiral2d", "sshape2d", "thesis3d"]
+    assert builtin_names(kind="pose") == ["pose6d", "robottasks-openbox", "robottasks-pouring"]
+    for name in ALL_BUILTINS:
+        demos = load_builtin(name)
+        assert (name in builtin_names(kind="pose")) == hasattr(demos, "quaternions")
+    with pytest.raises(ValueError, match=r"kind must be one of 'position', 'pose'; got 'poses'"):
+        builtin_names(kind="poses")
+
+
+ROBOTTASKS_RAW = {  # the published files' sample 4 of demo 0 and last pose of demo 8 (cm, q)
+    "pouring": ((40.810, 10.308, 33.011, -0.471, -0.497, -0.523, 0.507),
+                (36.036, -41.456, 25.392, 0.086, -0.752, -0.634, -0.158)),
+    "openbox": ((47.102, -20.502, 21.793, 0.713, 0.700, -0.007, -0.032),
+                (41.240, -57.746, 52.907, 0.158, 0.987, 0.006, -0.041))}
+
+
+@pytest.mark.parametrize("task", ["pouring", "openbox"])
+def test_robottasks_recordings(task):
+    demos = load_data(f"builtin:robottasks-{task}")
+    assert demos.name == f"builtin:robottasks-{task}" and demos.n_demos == 9
+    assert [len(p) for p in demos.positions] == [200] * 9
+    assert np.isclose(demos.dt, 1 / 12) and np.isclose(demos.times[0][-1], 199 / 12)
+    assert length_unit(demos.name) == "m"
+    # positions in m in the Panda's workspace, all demos ending at one point
+    for m, i, raw in ((0, 0, ROBOTTASKS_RAW[task][0]), (8, -1, ROBOTTASKS_RAW[task][1])):
+        np.testing.assert_allclose(demos.positions[m][i], np.array(raw[:3]) / 100, atol=1e-5)
+        np.testing.assert_allclose(demos.quaternions[m][i], raw[3:], atol=1e-3)
+    ends = np.array([p[-1] for p in demos.positions])
+    np.testing.assert_allclose(ends, np.broadcast_to(demos.attractor_position, ends.shape),
+                               atol=1e-6)
+    reach = np.linalg.norm(demos.starts[:, :3] - demos.attractor_position, axis=1)
+    assert np.all((0.4 < reach) & (reach < 0.7))
+    quats = np.concatenate(demos.quaternions)
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-12)
+    for q in demos.quaternions:  # sign-continuous as published, and a real turn
+        assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0.99)
+        assert np.degrees(quat_angle(q[0], demos.attractor_quaternion)) > 70
+    assert demos.notes == ()  # nothing was normalized with a warning or flipped
+    speed = np.linalg.norm(np.concatenate(demos.linear_velocities), axis=1)
+    assert 0.01 < speed.mean() < 0.1  # m/s: a hand-guided arm
+
+
+def test_robottasks_attribution_shipped():
+    folder = resources.files("stableds.data").joinpath("robottasks")
+    licence = folder.joinpath("LICENSE").read_text()
+    assert licence.startswith("MIT License") and "Copyright (c) 2022 Sayantan Auddy" in licence
+    readme = folder.joinpath("README.md").read_text()
+    assert "Continual learning from demonstration of robotic skills" in readme
+    assert "github.com/sayantanauddy/clfd" in builtin_module.ROBOTTASKS_ATTRIBUTION
+    assert "MIT" in builtin_module.ROBOTTASKS_ATTRIBUTION
+    assert "Auddy" in builtin_module.load_builtin.__doc__
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    if pyproject.exists():  # the wheel must carry the files
+        assert '"stableds.data" = ["robottasks/*"]' in pyproject.read_text()
 
 
 def test_thesis3d():
@@ -401,8 +462,8 @@ def test_spiral2d_radius_decreases_and_turns():
 
 def test_load_builtin_unknown():
     with pytest.raises(DataError, match=r"unknown built-in dataset name 'thesis'; did you mean "
-                                        r"'thesis3d'\? valid names are pose6d, spiral2d, sshape2d, "
-                                        r"thesis3d"):
+                                        r"'thesis3d'\? valid names are pose6d, robottasks-openbox, "
+                                        r"robottasks-pouring, spiral2d, sshape2d, thesis3d"):
         load_builtin("thesis")
 
 
@@ -424,7 +485,7 @@ def test_load_data_errors():
     with pytest.raises(DataError, match=r"unknown data source scheme 'foo' in 'foo:bar'; use "
                                         r"'lasa:NAME', 'builtin:NAME' or the path"):
         load_data("foo:bar")
-    with pytest.raises(DataError, match=r"valid names are pose6d, spiral2d, sshape2d, thesis3d"):
+    with pytest.raises(DataError, match=r"valid names are pose6d, robottasks-openbox, .*thesis3d"):
         load_data("builtin:nope")
     with pytest.raises(DataError, match=r"unknown LASA name 'nope'"):
         load_data("lasa:nope")

@@ -19,7 +19,7 @@ from stableds.ds.pose import SYNC_BOUNDS, PoseCertificate, PoseDS, synchronizati
 from stableds.ds.quaternion import QuaternionDS
 from stableds.ds.seds import SEDS
 from stableds.ds.spaces import PoseSpace, QuaternionSpace
-from stableds.exceptions import DataError
+from stableds.exceptions import DataError, ModelFileError
 from stableds.math import quaternion as quat
 from stableds.metrics import pose_errors, pose_time_to_tolerance
 from stableds.pose import PoseDemonstrations
@@ -474,9 +474,56 @@ def test_synchronization_factor_matches_the_times_to_go():
     np.testing.assert_allclose(cases, [hi, lo, hi, lo])
 
 
-def _arrival_gaps(model, demos):
+def test_clock_calibration_weight():
+    # distance, angle, speed, angular speed: the raw clock s would be clipped at σ_max here
+    args = ([0.4, 0.05, 1e-4], [1.0] * 3, [0.1] * 3, [1e-3] * 3)
+    raw = synchronization_factor(*args, position_tol=1e-3, angle_tol=1e-2)
+    np.testing.assert_allclose(raw, SYNC_BOUNDS[1])
+    calibrated = synchronization_factor(*args, position_tol=1e-3, angle_tol=1e-2, reach=0.4)
+    # neutral at the demonstrations' reach, the full clock at the tolerance, in between
+    # σ = s^w with w = (1 − ln(d/tol)/ln(R/tol))²
+    w = (1 - np.log(0.05 / 1e-3) / np.log(0.4 / 1e-3)) ** 2
+    np.testing.assert_allclose(calibrated, [1.0, SYNC_BOUNDS[1] ** w, SYNC_BOUNDS[1]])
+    beyond = synchronization_factor([2.0], [1.0], [0.1], [1e-3], position_tol=1e-3,
+                                    angle_tol=1e-2, reach=0.4)
+    np.testing.assert_allclose(beyond, 1.0)  # farther than the demos: the fitted field
+    # a reach within the tolerance leaves nothing to calibrate: the raw clock
+    np.testing.assert_allclose(synchronization_factor(*args, position_tol=1e-3, angle_tol=1e-2,
+                                                      reach=1e-3), raw)
+
+
+def test_clock_reach_is_learned_stored_and_checked(model, demos):
+    far = np.linalg.norm(demos.X[:, :3] - model.attractor_[:3], axis=1).max()
+    assert model.clock_reach_ == pytest.approx(far)
+    back = io.model_from_json(io.model_to_json(model))
+    assert back.clock_reach_ == model.clock_reach_
+    data = model.to_dict()
+    data["state"]["clock_reach_"] = "far"
+    with pytest.raises(ModelFileError, match=r"'clock_reach_' must be a finite distance >= 0 "
+                                             r"or null; got 'far'"):
+        PoseDS.from_dict(data)
+    data["state"] = [1, 2]
+    with pytest.raises(ModelFileError, match=r"field 'state' must be a mapping"):
+        PoseDS.from_dict(data)
+    # files written before the calibration keep their raw clock
+    data = model.to_dict()
+    del data["state"]["clock_reach_"]
+    old = PoseDS.from_dict(data)
+    assert old.clock_reach_ is None
+    X = demos.X
+    free = np.hstack([model.position_.predict(X[:, :3]), model.orientation_.predict(X[:, 3:])])
+    d = np.linalg.norm(X[:, :3] - model.attractor_[:3], axis=1)
+    theta = quat.angle(model.attractor_[3:], X[:, 3:])
+    speeds = np.linalg.norm(free[:, :3], axis=1), np.linalg.norm(free[:, 3:], axis=1)
+    np.testing.assert_allclose(old.clock_rate(X, free), synchronization_factor(
+        d, theta, *speeds, position_tol=model.position_tol, angle_tol=model.angle_tol))
+    single = np.array([old.predict(x) for x in X[::9]])
+    np.testing.assert_allclose(single, old.predict(X[::9]), atol=1e-12)
+
+
+def _arrival_gaps(model, demos, dt=0.01):
     from stableds.ds.spaces import PoseSpace
-    res = rollout(model, demos.starts, dt=0.01, max_steps=5000, tol=model.position_tol)
+    res = rollout(model, demos.starts, dt=dt, max_steps=5000, tol=model.position_tol)
     assert all(s is RolloutStatus.CONVERGED for s in res.status)
     gaps = []
     for t, X in zip(res.times, res.positions, strict=True):
@@ -500,6 +547,16 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
     coupled_gaps, free_gaps = _arrival_gaps(coupled, demos), _arrival_gaps(free, demos)
     assert coupled_gaps.max() <= 0.2, coupled_gaps     # within 20% of each other's time
     assert free_gaps.max() > 0.2, free_gaps            # without the coupling they are not
+    # the calibrated clock leaves the fitted orientation field on the demonstrations: the
+    # angular-velocity error there is the uncoupled one within 5 %; the raw clock (files
+    # written before the calibration) is ≠ 1 along the demos and costs > 20 %
+    raw = PoseDS.from_dict({**coupled.to_dict(), "state": {
+        k: v for k, v in coupled.to_dict()["state"].items() if k != "clock_reach_"}})
+    omega = np.concatenate(demos.angular_velocities)
+    rmse = {name: quat.angular_velocity_rmse(m.predict(demos.X)[:, 3:], omega)
+            for name, m in (("time", coupled), ("none", free), ("raw", raw))}
+    assert rmse["time"] <= 1.05 * rmse["none"], rmse
+    assert rmse["raw"] > 1.2 * rmse["none"], rmse
     # both certificates hold; the guaranteed rate counts the slowest clock
     cert, free_cert = coupled.stability_certificate(), free.stability_certificate()
     assert cert.holds and cert.orientation_scale == SYNC_BOUNDS[0]
@@ -517,3 +574,44 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
     np.testing.assert_array_equal(back.predict(X), coupled.predict(X))
     with pytest.raises(ValueError, match="coupling must be one of 'time', 'none'"):
         PoseDS(coupling="phase").fit(demos)
+
+
+def test_coupled_pose_on_a_real_recording():
+    # RoboTasks pouring (Auddy et al. 2023): 9 kinesthetic demos, 0.55 m with a 108° turn
+    from stableds.data import load_builtin
+    demos = load_builtin("robottasks-pouring")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        coupled = PoseDS().fit(demos)
+    assert coupled.stability_certificate().holds
+    data = coupled.to_dict()
+    data["params"]["coupling"] = "none"
+    free = PoseDS.from_dict(data)
+    coupled_gaps, free_gaps = (_arrival_gaps(m, demos, dt=demos.dt) for m in (coupled, free))
+    assert coupled_gaps.max() <= 0.2 < free_gaps.max(), (coupled_gaps, free_gaps)
+    omega = np.concatenate(demos.angular_velocities)
+    errors = [quat.angular_velocity_rmse(m.predict(demos.X)[:, 3:], omega) for m in
+              (coupled, free)]
+    assert errors[0] <= 1.05 * errors[1], errors
+
+
+def test_plot_pose_errors_draws_both_errors_of_every_run(model, demos):
+    from stableds.plotting import plot_pose_errors
+    data = model.to_dict()
+    data["params"]["coupling"] = "none"
+    runs = {name: rollout(m, demos.starts[:2], dt=0.05, max_steps=400, tol=model.position_tol)
+            for name, m in (("time", model), ("none", PoseDS.from_dict(data)))}
+    fig = plot_pose_errors(runs, demos, position_tol=1e-3, angle_tol=1e-2, unit="m")
+    ax_p, ax_o = fig.axes
+    assert ax_p.get_yscale() == ax_o.get_yscale() == "log"
+    assert ax_p.get_ylabel() == "position error [m]"
+    assert ax_o.get_ylabel() == "orientation error [rad]"
+    for ax in (ax_p, ax_o):
+        labels = [t.get_text() for t in ax.get_legend().texts]
+        assert labels == ["demonstrations", "time", "none", "tolerance"]
+        assert len(ax.get_lines()) == demos.n_demos + 2 * 2 + 1
+    res = runs["time"]
+    curve = ax_o.get_lines()[demos.n_demos]   # the first rollout after the demos
+    np.testing.assert_allclose(curve.get_ydata(), np.maximum(
+        quat.angle(res.target[3:], res.positions[0][:, 3:]), 1e-6))
+    np.testing.assert_allclose(ax_p.get_lines()[-1].get_ydata(), 1e-3)

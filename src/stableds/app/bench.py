@@ -139,15 +139,11 @@ def expand_datasets(specs: Sequence[str]) -> list[str]:
         elif spec == "lasa:single":
             out += [f"lasa:{n}" for n in lasa_single_pattern_names()]
         elif spec == "builtin:all":
-            out += [f"builtin:{n}" for n in builtin_names() if _is_position_set(n)]
+            out += [f"builtin:{n}" for n in builtin_names(kind="position")]
         else:
             load_data(spec)  # validates the name now, with the loader's own message
             out.append(spec)
     return _unique(out, "dataset")
-
-
-def _is_position_set(name: str) -> bool:
-    return not name.startswith("pose")
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:

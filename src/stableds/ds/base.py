@@ -91,6 +91,8 @@ class DynamicalSystem(BaseEstimator):
     #: Settings added after model files were written: a file without one loads with this
     #: value (the behaviour it was written with) instead of the new default.
     _legacy_params: ClassVar[dict[str, Any]] = {}
+    #: Learned state that files written before it was added lack, and its value there.
+    _legacy_state: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, *, abstract: bool = False, **kwargs: Any) -> None:
         # Only concrete classes are registered, so a model file cannot name an abstract base
@@ -310,11 +312,15 @@ class DynamicalSystem(BaseEstimator):
             model = target(**{**target._legacy_params, **data["params"]})
         except TypeError as exc:
             raise ModelFileError(f"settings of {data['class']} do not match: {exc}") from None
-        missing = [a for a in target._state_attributes if a not in data["state"]]
+        if not isinstance(data["state"], dict):
+            raise ModelFileError(f"model data field 'state' must be a mapping of learned "
+                                 f"fields; got {type(data['state']).__name__}.")
+        state = {**target._legacy_state, **data["state"]}
+        missing = [a for a in target._state_attributes if a not in state]
         if missing:
             raise ModelFileError(f"{data['class']} state lacks the field(s) {missing}.")
         for name in target._state_attributes:
-            setattr(model, name, data["state"][name])
+            setattr(model, name, state[name])
         try:
             model._check_state()
             model._after_load()

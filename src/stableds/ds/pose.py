@@ -11,13 +11,15 @@ with a short reach finishes the reach first and keeps turning on the spot). With
 ``coupling="time"`` (the default) the orientation runs on a state-dependent clock scheduled by
 the position's progress: ω = σ(x, q) f_o(q), with
 
-    σ = clip(T_o / T_p, σ_min, σ_max),   T_p = (d/‖v‖) ln⁺(d/tol_p),   T_o = (θ/‖ω_o‖) ln⁺(θ/tol_o),
+    σ = s^w,   s = clip(T_o / T_p, σ_min, σ_max),
+    T_p = (d/‖v‖) ln⁺(d/tol_p),   T_o = (θ/‖ω_o‖) ln⁺(θ/tol_o),
+    w = (1 − min(1, ln⁺(d/tol_p) / ln(R/tol_p)))²,
 
 d = ‖x − x*‖, θ the angle to the target orientation, ω_o = f_o(q), ln⁺ = max(ln, 0). T_p and T_o
 are the times each part would still need to reach its tolerance if it kept decaying at its
-current local rate (‖v‖/d, ‖ω_o‖/θ): σ > 1 hurries an orientation that would arrive late,
-σ < 1 slows one that would arrive early, so that the orientation's time to go is the
-position's, T_o/σ = T_p, re-estimated at every state (a feedback, not a timing computed
+current local rate (‖v‖/d, ‖ω_o‖/θ): s > 1 hurries an orientation that would arrive late,
+s < 1 slows one that would arrive early, so that the orientation's time to go is the
+position's, T_o/s = T_p, re-estimated at every state (a feedback, not a timing computed
 once). This is the time-scaling coupling of coupled dynamical systems (Shukla & Billard,
 "Coupled dynamical system based arm-hand grasping model for learning fast adaptation
 strategies", Robotics and Autonomous Systems 2012, where one system's state sets the other's
@@ -26,16 +28,32 @@ mixture's responsibilities as in the SE(3) LPV-DS of Sun, Figueroa & Billard ("S
 linear parameter varying dynamical systems for globally asymptotically stable end-effector
 control", 2024), so any certified position learner can drive it.
 
+Calibration on the demonstrations: the weight w. Demonstrations stop at zero error in finite
+time, so *when* each part crosses its tolerance is not something they show: it is set by the
+exponential tails of the learned parts near the target, where their local rates differ. Along
+the path, on the other hand, the demonstrations fix the orientation's timing, and there any
+σ ≠ 1 departs from it (the raw clock s is not 1 on the demonstrations: the two learned parts
+decay at other local rates than the data). The exponent w is the position's remaining
+log-progress towards its tolerance, scaled by the demonstrations' reach R (the largest
+distance of a training position from the target, :attr:`PoseDS.clock_reach_`): w = 0 — the
+clock is neutral, σ = 1, the learned orientation field as fitted — at the demonstrations'
+distance, rising to w = 1, the full synchronizing clock, at the position tolerance; the square
+keeps σ near 1 over the demonstrated motion and concentrates the re-timing in the final
+approach, where the orientation error is small and re-timing it costs little accuracy
+(figures in ``benchmarks/README.md``, "Coupled pose").
+
 Why both certificates still hold. The position part is unchanged, so its certificate
 (V_p with V̇_p ≤ −λ_p V_p) is untouched. The orientation part's certificate is a Lyapunov
 function V_o on the tangent space of q* with ∇V_o · f_o ≤ −λ_o V_o; the coupled field is
-σ f_o with the scalar σ ∈ [σ_min, σ_max], σ_min > 0, so ∇V_o · (σ f_o) = σ ∇V_o · f_o ≤
-−σ_min λ_o V_o: V_o still decreases along every coupled trajectory, whatever x does, at a rate
-at least σ_min λ_o (σ only re-times the orientation path, it never changes its direction).
-The pose is therefore globally asymptotically stable on the certificate's region, with the
-guaranteed rate min(λ_p, σ_min λ_o) that :attr:`PoseCertificate.rate` reports. σ is a
-continuous function of the state (the clip and ln⁺ are continuous and T_p → 0 gives σ → σ_max),
-so the coupled field stays continuous. ``coupling="none"`` keeps the two parts independent.
+σ f_o with the scalar σ = s^w between 1 and s, so σ ∈ [σ_min, σ_max] with σ_min ≤ 1 ≤ σ_max,
+σ_min > 0; hence ∇V_o · (σ f_o) = σ ∇V_o · f_o ≤ −σ_min λ_o V_o: V_o still decreases along
+every coupled trajectory, whatever x does, at a rate at least σ_min λ_o (σ only re-times the
+orientation path, it never changes its direction). The pose is therefore globally
+asymptotically stable on the certificate's region, with the guaranteed rate
+min(λ_p, σ_min λ_o) that :attr:`PoseCertificate.rate` reports. σ is a continuous function of
+the state (the clip, ln⁺ and min are continuous, T_p → 0 gives s → σ_max, and w depends on d
+alone), so the coupled field stays continuous. ``coupling="none"`` keeps the two parts
+independent.
 """
 
 from __future__ import annotations
@@ -47,6 +65,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .._validation import check_is_fitted, check_option, check_positive_float
+from ..exceptions import ModelFileError
 from ..math import quaternion as quat
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
@@ -68,7 +87,7 @@ _TINY = 1e-200
 
 
 def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed: Any, *,
-                           position_tol: float, angle_tol: float,
+                           position_tol: float, angle_tol: float, reach: float | None = None,
                            bounds: tuple[float, float] = SYNC_BOUNDS) -> np.ndarray:
     """The orientation's clock rate σ of the time-scaling coupling (module docstring).
 
@@ -80,23 +99,32 @@ def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed:
         ‖v‖ of the position part and ‖ω‖ of the uncoupled orientation part at the state.
     position_tol, angle_tol : float
         Tolerances the two times to go are counted to.
+    reach : float, optional
+        The demonstrations' reach R (data units): σ = s^w with the calibration weight w of the
+        module docstring, 0 at distance R, 1 at the position tolerance. ``None`` (or R at or
+        below the tolerance): w = 1, the raw clock s.
     bounds : (float, float)
-        σ_min > 0 and σ_max.
+        σ_min ∈ (0, 1] and σ_max ≥ 1.
 
     Returns
     -------
     ndarray (n,)
-        σ = clip(T_o / T_p, σ_min, σ_max): σ_max once the position is within tolerance and
-        the orientation is not, σ_min once the orientation is.
+        σ between 1 and s = clip(T_o / T_p, σ_min, σ_max); s is σ_max once the position is
+        within tolerance and the orientation is not, σ_min once the orientation is.
     """
     lo, hi = bounds
     distance, angle, speed, angular_speed = (
         np.asarray(v, dtype=float) for v in (distance, angle, speed, angular_speed))
     # _TINY keeps the divisions finite where a part is at rest (its time to go is then 0 or
     # very large); PoseDS._point_clock_rate is the same expression on floats
-    t_p = distance / np.maximum(speed, _TINY) * np.log(np.maximum(distance / position_tol, 1.0))
+    log_p = np.log(np.maximum(distance / position_tol, 1.0))
+    t_p = distance / np.maximum(speed, _TINY) * log_p
     t_o = angle / np.maximum(angular_speed, _TINY) * np.log(np.maximum(angle / angle_tol, 1.0))
-    return np.clip(t_o / np.maximum(t_p, _TINY), lo, hi)
+    raw = np.clip(t_o / np.maximum(t_p, _TINY), lo, hi)
+    if reach is None or reach <= position_tol:
+        return raw
+    weight = (1.0 - np.minimum(log_p / math.log(reach / position_tol), 1.0)) ** 2
+    return raw ** weight
 
 
 @dataclass(frozen=True)
@@ -172,8 +200,9 @@ class PoseDS(_PoseDataDS):
     angle_tol : float, default 1e-2
         Orientation tolerance in radians used by :meth:`state_space` and the coupling.
     coupling : {"time", "none"}, default "time"
-        Orientation clocked by the position's progress, or the two parts independent. Model
-        files written before this option load with ``"none"`` (their behaviour).
+        Orientation clocked by the position's progress (calibrated to be neutral at the
+        demonstrations' reach, module docstring), or the two parts independent. Model files
+        written before this option load with ``"none"`` (their behaviour).
 
     Attributes
     ----------
@@ -183,15 +212,20 @@ class PoseDS(_PoseDataDS):
     orientation_ : QuaternionDS
     position_state_, orientation_state_ : dict
         Their ``to_dict()`` forms (what model files store).
+    clock_reach_ : float or None
+        The demonstrations' reach R: the largest distance of a training position from the
+        target position (data units), where the coupling's clock is neutral. ``None`` in
+        model files written before the calibration (their raw clock, w = 1).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
-        "attractor_", "position_state_", "orientation_state_")
+        "attractor_", "position_state_", "orientation_state_", "clock_reach_")
     _state = ("pose", 7, "x, y, z, qw, qx, qy, qz")
     _velocity = ("twists", 6)
     _parts = ("position", "orientation")
     _score_blocks = ((0, 3), (3, 6))
     _legacy_params: ClassVar[dict[str, Any]] = {"coupling": "none"}
+    _legacy_state: ClassVar[dict[str, Any]] = {"clock_reach_": None}
 
     def __init__(self, *, position_learner: Any = None, orientation_learner: Any = None,
                  position_tol: float = 1e-3, angle_tol: float = 1e-2,
@@ -208,13 +242,14 @@ class PoseDS(_PoseDataDS):
         check_option(self.coupling, "coupling", COUPLINGS)
 
     def _fit_demos(self, demos: PoseDemonstrations, target: np.ndarray) -> None:
-        self._fit_parts(target, demos.position_demos(), (demos,))
+        self._fit_parts(target, demos.position_demos(), (demos,), demos.X[:, :3])
 
     def _fit_arrays(self, X: np.ndarray, V: np.ndarray, target: np.ndarray) -> None:
-        self._fit_parts(target, (X[:, :3], V[:, :3]), (X[:, 3:], V[:, 3:]))
+        self._fit_parts(target, (X[:, :3], V[:, :3]), (X[:, 3:], V[:, 3:]), X[:, :3])
 
-    def _fit_parts(self, target: np.ndarray, position_data: Any, orientation_args: tuple
-                   ) -> None:
+    def _fit_parts(self, target: np.ndarray, position_data: Any, orientation_args: tuple,
+                   positions: np.ndarray) -> None:
+        self.clock_reach_ = float(np.linalg.norm(positions - target[:3], axis=1).max())
         position = make_learner(self.position_learner, "position_learner",
                                 DEFAULT_POSITION_LEARNER)
         fit_certified(position, position_data, target[:3], "position_learner")
@@ -227,8 +262,21 @@ class PoseDS(_PoseDataDS):
             return None, np.asarray(self.attractor_[:3])
         return QuaternionDS, np.asarray(self.attractor_[3:])
 
+    def _check_state(self) -> None:
+        super()._check_state()
+        reach = self.clock_reach_
+        if reach is not None and not (isinstance(reach, (int, float))
+                                      and not isinstance(reach, bool)
+                                      and math.isfinite(reach) and reach >= 0):
+            raise ModelFileError(f"PoseDS field 'clock_reach_' must be a finite distance >= 0 "
+                                 f"or null; got {reach!r}. The file was edited or is "
+                                 "corrupted.")
+
     def _after_load(self) -> None:
         super()._after_load()
+        reach = self.clock_reach_
+        self._clock_log_reach = (math.log(reach / self.position_tol)
+                                 if reach is not None and reach > self.position_tol else None)
         self._fp = self.position_._predict
         self._fo = self.orientation_._predict
         self._fp_point = point_function(self.position_)
@@ -269,10 +317,14 @@ class PoseDS(_PoseDataDS):
         # synchronization_factor's expression on floats (the batch path uses the function;
         # tests hold the two equal)
         d, ptol, atol = math.sqrt(dx @ dx), self.position_tol, self.angle_tol
-        t_p = d / max(math.sqrt(v[:3] @ v[:3]), _TINY) * math.log(max(d / ptol, 1.0))
+        log_p = math.log(max(d / ptol, 1.0))
+        t_p = d / max(math.sqrt(v[:3] @ v[:3]), _TINY) * log_p
         t_o = theta / max(math.sqrt(v[3:] @ v[3:]), _TINY) * math.log(max(theta / atol, 1.0))
         lo, hi = SYNC_BOUNDS
-        return min(max(t_o / max(t_p, _TINY), lo), hi)
+        raw = min(max(t_o / max(t_p, _TINY), lo), hi)
+        if self._clock_log_reach is None:
+            return raw
+        return raw ** ((1.0 - min(log_p / self._clock_log_reach, 1.0)) ** 2)
 
     def clock_rate(self, X: np.ndarray, uncoupled: np.ndarray) -> np.ndarray:
         """σ (n,) of the coupling at poses ``X`` (n, 7), given the uncoupled twists (n, 6)."""
@@ -281,7 +333,7 @@ class PoseDS(_PoseDataDS):
         return synchronization_factor(
             d, theta, np.linalg.norm(uncoupled[:, :3], axis=1),
             np.linalg.norm(uncoupled[:, 3:], axis=1), position_tol=self.position_tol,
-            angle_tol=self.angle_tol)
+            angle_tol=self.angle_tol, reach=self.clock_reach_)
 
     def stability_certificate(self) -> PoseCertificate:
         """Both parts' certificates (``.position``, ``.orientation``, ``.holds``)."""

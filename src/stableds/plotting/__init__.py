@@ -27,6 +27,7 @@ __all__ = [
     "plot_comparison",
     "plot_rollout",
     "plot_pose_model",
+    "plot_pose_errors",
     "plot_perturbations",
     "plot_trajectories_3d",
     "grid_bounds",
@@ -440,6 +441,62 @@ def plot_pose_model(model: Any, demos: Any = None, *, reproductions: Sequence[np
                                 attractor=model.attractor_[:3],
                                 title=title or "pose DS", frames=frames,
                                 unit=_unit(unit, demos))
+
+
+def plot_pose_errors(results: Mapping[str, Any], demos: Any = None, *, position_tol: float,
+                     angle_tol: float, title: str | None = None, unit: str | None = None):
+    """Position error and orientation angle to the target over time, one colour per rollout
+    set (e.g. per coupling of a :class:`~stableds.ds.pose.PoseDS`), both on log axes.
+
+    Parameters
+    ----------
+    results : mapping of str to RolloutResult
+        Pose rollouts (7-D), label → result; every start is drawn.
+    demos : PoseDemonstrations, optional
+        Drawn as grey dashed curves (their errors to their own attractor).
+    position_tol, angle_tol : float
+        Drawn as dotted lines (data units, rad).
+    unit : str, optional
+        Length unit (default: that of the named dataset ``demos`` comes from).
+    """
+    from ..math.quaternion import angle as quat_angle
+
+    unit = _unit(unit, demos)
+    fig = _figure(figsize=(12, 4.2), layout="constrained")
+    ax_p, ax_o = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    floor = 1e-6
+    if demos is not None:
+        for m, (t, p, q) in enumerate(zip(demos.times, demos.positions, demos.quaternions,
+                                          strict=True)):
+            label = "demonstrations" if m == 0 else None
+            ax_p.plot(t - t[0], np.maximum(np.linalg.norm(p - demos.attractor_position, axis=1),
+                                           floor), **{**DEMO_STYLE, "color": "0.55"},
+                      label=label)
+            ax_o.plot(t - t[0], np.maximum(quat_angle(demos.attractor_quaternion, q), floor),
+                      **{**DEMO_STYLE, "color": "0.55"}, label=label)
+    colors = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    styles = ("-", (0, (4, 2)), "-.", ":")
+    for k, (name, res) in enumerate(results.items()):
+        # later sets dashed and beneath, so that curves they share stay visible
+        style = {"color": colors[k % len(colors)], "ls": styles[k % len(styles)],
+                 "lw": 1.3 if k == 0 else 1.0, "alpha": 0.9, "zorder": 3 - k * 0.1}
+        for i, (t, X) in enumerate(zip(res.times, res.positions, strict=True)):
+            label = name if i == 0 else None
+            ax_p.plot(t, np.maximum(np.linalg.norm(X[:, :3] - res.target[:3], axis=1), floor),
+                      **style, label=label)
+            ax_o.plot(t, np.maximum(quat_angle(res.target[3:], X[:, 3:]), floor), **style,
+                      label=label)
+    for ax, tol, what in ((ax_p, position_tol, f"position error{_bracket(unit)}"),
+                          (ax_o, angle_tol, "orientation error [rad]")):
+        ax.axhline(tol, color="0.3", ls=":", lw=1.0, label="tolerance")
+        ax.set_yscale("log")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(what)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    if title:
+        fig.suptitle(title)
+    return fig
 
 
 def plot_field_grid(panels: Sequence[tuple[str, Any, Demonstrations]], *, title: str = "",
