@@ -1,13 +1,14 @@
 """Real-time figures of the pose DS (position + orientation) and its coupling.
 
 Run:  python benchmarks/bench_pose.py [--quick] [--coupling-only] [--data SPEC ...]
-                                      [--figures DIR]
+                                      [--figures DIR] [--powers P ...]
 
 The real-time figures are measured on the first dataset (default builtin:pose6d); the
 coupling section runs on every dataset (default builtin:pose6d and the two RoboTasks
 recordings, builtin:robottasks-pouring and builtin:robottasks-openbox) and writes one figure
-per dataset, position and orientation error against time for both couplings, to DIR (default
-benchmarks/pose).
+per dataset, position and orientation error against time under ``coupling="time"`` and
+``"none"``, to DIR (default benchmarks/pose). ``--powers`` also measures the calibration
+weight's exponent p (``stableds.ds.pose.CLOCK_WEIGHT_POWER``) from the demo starts.
 
 Prints
 * fit time of PoseDS (default learners, or small fixed-K learners with --quick);
@@ -17,13 +18,16 @@ Prints
   ``x = space.retract(x, v, 1 ms)``, wall time (target: < 10 s, i.e. faster than real time);
 * ``stableds.rollout.rollout`` of the same 10⁴ steps (RK4 and Euler) from one start;
 * convergence of rollouts from the demo starts and from 20 random poses;
-* the coupling of position and orientation (issue 17): for ``PoseDS(coupling="time")`` and
-  the same learned parts uncoupled, from every demo start the times at which the position
-  and the orientation reach their tolerances and their gap |T_p − T_o| / max(T_p, T_o), and
-  the orientation accuracy along the path against the demonstrations: angular-velocity RMSE
-  at the demo samples and the orientation (and position) error between reproduction and
-  demonstration at matched times (:func:`stableds.metrics.time_aligned`), and the clock
-  rate σ at the demonstration samples (quantiles; σ = 1 leaves the fitted orientation field).
+* the coupling of position and orientation (issue 17): for the same learned parts under
+  ``PoseDS(coupling="time")`` (the default), ``"arrival"`` and ``"none"``, from every demo
+  start the times at which the position and the orientation reach their tolerances and
+  their gap |T_p − T_o| / max(T_p, T_o); the orientation accuracy along the path against
+  the demonstrations: angular-velocity RMSE at the demo samples and the orientation (and
+  position) error between reproduction and demonstration at matched times
+  (:func:`stableds.metrics.time_aligned`); the clock rate σ at the demonstration samples
+  (quantiles; σ = 1 leaves the fitted orientation field); and the arrival gaps from 20
+  random poses (30-100 % of the demonstrations' reach from the target, turned 30-150° from
+  its orientation).
 """
 
 from __future__ import annotations
@@ -37,8 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from stableds.data import length_unit, load_data
+from stableds.ds import pose as pose_module
 from stableds.ds.lpvds import LPVDS
-from stableds.ds.pose import PoseDS
+from stableds.ds.pose import COUPLINGS, PoseDS
 from stableds.ds.spaces import PoseSpace
 from stableds.math import quaternion as quat
 from stableds.metrics import pose_time_to_tolerance, time_aligned
@@ -48,53 +53,105 @@ from stableds.rollout import rollout
 DATASETS = ("builtin:pose6d", "builtin:robottasks-pouring", "builtin:robottasks-openbox")
 
 
-def coupling_section(model: PoseDS, demos, figure: Path | None = None,
-                     unit: str | None = None) -> None:
+def arrival_gaps(model: PoseDS, starts: np.ndarray, dt: float):
+    """Rollouts from ``starts`` and, per start, the times (T_p, T_o) from which position and
+    orientation stay within tolerance and the gap |T_p − T_o| / max(T_p, T_o)."""
+    res = rollout(model, starts, dt=dt, max_steps=20000, tol=model.position_tol)
+    arrivals, gaps = [], []
+    for t, X in zip(res.times, res.positions, strict=True):
+        pos, ang = PoseSpace.errors(X, res.target)
+        tp = t[np.flatnonzero(pos > model.position_tol)[-1] + 1]
+        to = t[np.flatnonzero(ang > model.angle_tol)[-1] + 1]
+        arrivals.append((tp, to))
+        gaps.append(abs(tp - to) / max(tp, to))
+    return res, arrivals, np.array(gaps)
+
+
+def path_accuracy(model: PoseDS, demos, res) -> tuple[float, np.ndarray, np.ndarray]:
+    """Angular-velocity RMSE at the demo samples; orientation and position errors between
+    reproduction and demonstration at matched times (:func:`stableds.metrics.time_aligned`)."""
+    aligned = time_aligned(res, list(demos.times))
+    ang_err = np.concatenate([quat.angle(a[:, 3:], np.asarray(q)) for a, q in
+                              zip(aligned, demos.quaternions, strict=True)])
+    pos_err = np.concatenate([np.linalg.norm(a[:, :3] - np.asarray(p), axis=1) for a, p in
+                              zip(aligned, demos.positions, strict=True)])
+    rmse = quat.angular_velocity_rmse(model.predict(demos.X)[:, 3:],
+                                      np.concatenate(demos.angular_velocities))
+    return rmse, ang_err, pos_err
+
+
+def random_starts(model: PoseDS, n: int, seed: int = 11) -> np.ndarray:
+    """``n`` poses at 30-100 % of the demonstrations' reach from the target, in random
+    directions, turned 30-150° from the target orientation about random axes."""
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    p = model.attractor_[:3] + rng.uniform(0.3, 1.0, (n, 1)) * model.clock_reach_ * direction
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    turn = np.deg2rad(rng.uniform(30.0, 150.0, (n, 1))) * axis
+    q = quat.multiply(quat.from_rotation_vector(turn), model.attractor_[3:])
+    return np.hstack([p, q])
+
+
+def coupling_variants(model: PoseDS) -> dict[str, PoseDS]:
+    """The same fitted parts under each coupling: the calibrated clock ("time"), the raw
+    clock over the whole path ("arrival") and none."""
     data = model.to_dict()
-    data["params"]["coupling"] = "none"
-    variants = {"time": model if model.coupling == "time" else None,
-                "none": PoseDS.from_dict(data)}
-    if variants["time"] is None:
-        data["params"]["coupling"] = "time"
-        variants["time"] = PoseDS.from_dict(data)
-    angular = np.concatenate(demos.angular_velocities)
+    return {c: PoseDS.from_dict({**data, "params": {**data["params"], "coupling": c}})
+            for c in COUPLINGS}
+
+
+def coupling_section(model: PoseDS, demos, figure: Path | None = None,
+                     unit: str | None = None, n_random: int = 20) -> None:
+    variants = coupling_variants(model)
     free = variants["none"].predict(demos.X)
-    sigma = variants["time"].clock_rate(demos.X, free)
-    print(f"clock rate σ at the {len(sigma)} demo samples (coupling=time): quantiles 5/25/50/"
-          f"75/95 % = {np.round(np.quantile(sigma, [0.05, 0.25, 0.5, 0.75, 0.95]), 3).tolist()}")
+    for name in ("time", "arrival"):
+        sigma = variants[name].clock_rate(demos.X, free)
+        print(f"clock rate σ at the {len(sigma)} demo samples (coupling={name}): quantiles "
+              f"5/25/50/75/95 % = "
+              f"{np.round(np.quantile(sigma, [0.05, 0.25, 0.5, 0.75, 0.95]), 3).tolist()}")
+    others = random_starts(model, n_random)
     results = {}
     for name, m in variants.items():
         t0 = time.process_time()
-        res = rollout(m, demos.starts, dt=demos.dt, max_steps=20000, tol=m.position_tol)
+        res, arrivals, gaps = arrival_gaps(m, demos.starts, demos.dt)
         results[f"coupling={name}"] = res
-        gaps, arrivals = [], []
-        for t, X in zip(res.times, res.positions, strict=True):
-            pos, ang = PoseSpace.errors(X, res.target)
-            tp = t[np.flatnonzero(pos > m.position_tol)[-1] + 1]
-            to = t[np.flatnonzero(ang > m.angle_tol)[-1] + 1]
-            arrivals.append((tp, to))
-            gaps.append(abs(tp - to) / max(tp, to))
-        aligned = time_aligned(res, list(demos.times))
-        ang_err = np.concatenate([quat.angle(a[:, 3:], np.asarray(q)) for a, q in
-                                  zip(aligned, demos.quaternions, strict=True)])
-        pos_err = np.concatenate([np.linalg.norm(a[:, :3] - np.asarray(p), axis=1) for a, p in
-                                  zip(aligned, demos.positions, strict=True)])
-        omega = m.predict(demos.X)[:, 3:]
-        rmse = quat.angular_velocity_rmse(omega, angular)
+        rmse, ang_err, pos_err = path_accuracy(m, demos, res)
+        _, _, far_gaps = arrival_gaps(m, others, demos.dt)
         shown = " ".join(f"({a:.2f}, {b:.2f})" for a, b in arrivals)
         print(f"coupling={name}: rate {m.stability_certificate().rate:.4f} 1/s, arrival "
-              f"(position, orientation) s = {shown}; gap max {max(gaps):.3f}, mean "
-              f"{np.mean(gaps):.3f}; angular-velocity RMSE {rmse:.4f} rad/s; orientation "
+              f"(position, orientation) s = {shown}; gap max {gaps.max():.3f}, mean "
+              f"{gaps.mean():.3f}; angular-velocity RMSE {rmse:.4f} rad/s; orientation "
               f"error at matched times mean {np.degrees(ang_err.mean()):.2f} deg, max "
               f"{np.degrees(ang_err.max()):.2f} deg; position error mean "
-              f"{1000 * pos_err.mean():.1f} mm ({time.process_time() - t0:.1f} s CPU)")
+              f"{1000 * pos_err.mean():.1f} mm; {n_random} random starts: gap max "
+              f"{far_gaps.max():.3f}, mean {far_gaps.mean():.3f} "
+              f"({time.process_time() - t0:.1f} s CPU)")
     if figure is not None:
-        fig = plot_pose_errors(results, demos, position_tol=model.position_tol,
+        shown = {k: results[k] for k in ("coupling=time", "coupling=none")}
+        fig = plot_pose_errors(shown, demos, position_tol=model.position_tol,
                                angle_tol=model.angle_tol, unit=unit,
                                title=f"{demos.name}: rollouts from the demo starts")
         figure.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(figure, dpi=90)
         print(f"wrote {figure}")
+
+
+def power_section(model: PoseDS, demos, powers: list[float]) -> None:
+    """The calibration weight's exponent p (``stableds.ds.pose.CLOCK_WEIGHT_POWER``)."""
+    default = pose_module.CLOCK_WEIGHT_POWER
+    try:
+        for p in powers:
+            pose_module.CLOCK_WEIGHT_POWER = p
+            m = PoseDS.from_dict(model.to_dict())  # reads the exponent on load
+            res, _, gaps = arrival_gaps(m, demos.starts, demos.dt)
+            rmse, ang_err, _ = path_accuracy(m, demos, res)
+            print(f"power p={p:g}: gap max {gaps.max():.3f}, mean {gaps.mean():.3f}; "
+                  f"angular-velocity RMSE {rmse:.4f} rad/s; orientation error at matched times "
+                  f"mean {np.degrees(ang_err.mean()):.2f} deg")
+    finally:
+        pose_module.CLOCK_WEIGHT_POWER = default
 
 
 def main() -> None:
@@ -104,6 +161,8 @@ def main() -> None:
                         help="skip the real-time figures; only the coupling section")
     parser.add_argument("--data", nargs="+", default=list(DATASETS), metavar="SPEC",
                         help="pose datasets (default: %(default)s)")
+    parser.add_argument("--powers", nargs="*", type=float, default=[], metavar="P",
+                        help="also measure the calibration weight with these exponents")
     parser.add_argument("--figures", default=str(Path(__file__).parent / "pose"),
                         metavar="DIR", help="folder of the coupling figures ('' for none)")
     args = parser.parse_args()
@@ -116,6 +175,8 @@ def main() -> None:
         figure = (Path(args.figures) / f"coupling_{spec.partition(':')[2] or spec}.png"
                   if args.figures else None)
         coupling_section(model, demos, figure, length_unit(spec))
+        if args.powers:
+            power_section(model, demos, args.powers)
 
 
 def fit(demos, quick: bool) -> PoseDS:

@@ -548,15 +548,21 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
     assert coupled_gaps.max() <= 0.2, coupled_gaps     # within 20% of each other's time
     assert free_gaps.max() > 0.2, free_gaps            # without the coupling they are not
     # the calibrated clock leaves the fitted orientation field on the demonstrations: the
-    # angular-velocity error there is the uncoupled one within 5 %; the raw clock (files
-    # written before the calibration) is ≠ 1 along the demos and costs > 20 %
-    raw = PoseDS.from_dict({**coupled.to_dict(), "state": {
+    # angular-velocity error there is the uncoupled one within 5 %; the raw clock over the
+    # whole path ("arrival", and files written before the calibration) is ≠ 1 along the
+    # demos and costs > 20 %, for arrivals as close or closer
+    data["params"]["coupling"] = "arrival"
+    raw = PoseDS.from_dict(data)
+    assert _arrival_gaps(raw, demos).max() <= 0.2
+    legacy = PoseDS.from_dict({**coupled.to_dict(), "state": {
         k: v for k, v in coupled.to_dict()["state"].items() if k != "clock_reach_"}})
+    np.testing.assert_array_equal(legacy.predict(demos.X), raw.predict(demos.X))
     omega = np.concatenate(demos.angular_velocities)
     rmse = {name: quat.angular_velocity_rmse(m.predict(demos.X)[:, 3:], omega)
-            for name, m in (("time", coupled), ("none", free), ("raw", raw))}
+            for name, m in (("time", coupled), ("none", free), ("arrival", raw))}
     assert rmse["time"] <= 1.05 * rmse["none"], rmse
-    assert rmse["raw"] > 1.2 * rmse["none"], rmse
+    assert rmse["arrival"] > 1.2 * rmse["none"], rmse
+    assert raw.stability_certificate().orientation_scale == SYNC_BOUNDS[0]
     # both certificates hold; the guaranteed rate counts the slowest clock
     cert, free_cert = coupled.stability_certificate(), free.stability_certificate()
     assert cert.holds and cert.orientation_scale == SYNC_BOUNDS[0]
@@ -572,7 +578,7 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
     back = io.model_from_json(io.model_to_json(coupled))
     assert back.coupling == "time"
     np.testing.assert_array_equal(back.predict(X), coupled.predict(X))
-    with pytest.raises(ValueError, match="coupling must be one of 'time', 'none'"):
+    with pytest.raises(ValueError, match="coupling must be one of 'time', 'arrival', 'none'"):
         PoseDS(coupling="phase").fit(demos)
 
 

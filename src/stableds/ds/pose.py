@@ -13,7 +13,7 @@ the position's progress: ω = σ(x, q) f_o(q), with
 
     σ = s^w,   s = clip(T_o / T_p, σ_min, σ_max),
     T_p = (d/‖v‖) ln⁺(d/tol_p),   T_o = (θ/‖ω_o‖) ln⁺(θ/tol_o),
-    w = (1 − min(1, ln⁺(d/tol_p) / ln(R/tol_p)))²,
+    w = (1 − min(1, ln⁺(d/tol_p) / ln(R/tol_p)))^p,   p = 2,
 
 d = ‖x − x*‖, θ the angle to the target orientation, ω_o = f_o(q), ln⁺ = max(ln, 0). T_p and T_o
 are the times each part would still need to reach its tolerance if it kept decaying at its
@@ -33,14 +33,18 @@ time, so *when* each part crosses its tolerance is not something they show: it i
 exponential tails of the learned parts near the target, where their local rates differ. Along
 the path, on the other hand, the demonstrations fix the orientation's timing, and there any
 σ ≠ 1 departs from it (the raw clock s is not 1 on the demonstrations: the two learned parts
-decay at other local rates than the data). The exponent w is the position's remaining
-log-progress towards its tolerance, scaled by the demonstrations' reach R (the largest
+decay at other local rates than the data). The exponent w measures how far the position has
+come in log-distance, ℓ_p = ln⁺(d/tol_p), against the demonstrations' reach R (the largest
 distance of a training position from the target, :attr:`PoseDS.clock_reach_`): w = 0 — the
-clock is neutral, σ = 1, the learned orientation field as fitted — at the demonstrations'
-distance, rising to w = 1, the full synchronizing clock, at the position tolerance; the square
-keeps σ near 1 over the demonstrated motion and concentrates the re-timing in the final
-approach, where the orientation error is small and re-timing it costs little accuracy
-(figures in ``benchmarks/README.md``, "Coupled pose").
+clock is neutral, σ = 1, the orientation field as fitted — at the demonstrations' distance
+and beyond, rising to w = 1, the full synchronizing clock, at the position tolerance. The
+power p = 2 (:data:`CLOCK_WEIGHT_POWER`) keeps σ near 1 over the demonstrated motion and
+concentrates the re-timing in the final approach, where the orientation error is small and
+re-timing it costs little accuracy (figures in ``benchmarks/README.md``, "Coupled pose").
+The price: from starts far from the demonstrated poses (a large turn begun close to the
+target) the clock acts late, and the arrivals are further apart than under the raw clock s
+over the whole path, which ``coupling="arrival"`` keeps (w = 1; it re-times the demonstrated
+motion too).
 
 Why both certificates still hold. The position part is unchanged, so its certificate
 (V_p with V̇_p ≤ −λ_p V_p) is untouched. The orientation part's certificate is a Lyapunov
@@ -52,8 +56,8 @@ orientation path, it never changes its direction). The pose is therefore globall
 asymptotically stable on the certificate's region, with the guaranteed rate
 min(λ_p, σ_min λ_o) that :attr:`PoseCertificate.rate` reports. σ is a continuous function of
 the state (the clip, ln⁺ and min are continuous, T_p → 0 gives s → σ_max, and w depends on d
-alone), so the coupled field stays continuous. ``coupling="none"`` keeps the two parts
-independent.
+alone), so the coupled field stays continuous; the same holds for ``coupling="arrival"``
+(σ = s). ``coupling="none"`` keeps the two parts independent.
 """
 
 from __future__ import annotations
@@ -75,19 +79,24 @@ from .quaternion import QuaternionDS, _PoseDataDS
 from .spaces import PoseSpace
 
 __all__ = ["PoseDS", "PoseCertificate", "DEFAULT_POSITION_LEARNER", "COUPLINGS",
-           "SYNC_BOUNDS", "synchronization_factor"]
+           "SYNC_BOUNDS", "CLOCK_WEIGHT_POWER", "synchronization_factor"]
 
 #: Method name (see :data:`stableds.ds.learners.METHODS`) of the default position learner.
 DEFAULT_POSITION_LEARNER = "lpvds-pqlf"
-#: ``PoseDS(coupling=...)``: orientation clocked by the position's progress, or independent.
-COUPLINGS = ("time", "none")
+#: ``PoseDS(coupling=...)``: orientation clocked by the position's progress (calibrated on the
+#: demonstrations, or the raw clock over the whole path), or independent.
+COUPLINGS = ("time", "arrival", "none")
 #: (σ_min, σ_max) of the time-scaling coupling (module docstring).
 SYNC_BOUNDS = (0.25, 4.0)
+#: Exponent p of the clock's calibration weight w = (1 − ℓ_p/ℓ_R)^p (module docstring; the
+#: measurements behind p = 2 are in ``benchmarks/README.md``, "Coupled pose").
+CLOCK_WEIGHT_POWER = 2.0
 _TINY = 1e-200
 
 
 def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed: Any, *,
                            position_tol: float, angle_tol: float, reach: float | None = None,
+                           power: float = CLOCK_WEIGHT_POWER,
                            bounds: tuple[float, float] = SYNC_BOUNDS) -> np.ndarray:
     """The orientation's clock rate σ of the time-scaling coupling (module docstring).
 
@@ -103,6 +112,8 @@ def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed:
         The demonstrations' reach R (data units): σ = s^w with the calibration weight w of the
         module docstring, 0 at distance R, 1 at the position tolerance. ``None`` (or R at or
         below the tolerance): w = 1, the raw clock s.
+    power : float
+        Exponent p of the weight w = (1 − ln⁺(d/tol)/ln(R/tol))^p.
     bounds : (float, float)
         σ_min ∈ (0, 1] and σ_max ≥ 1.
 
@@ -123,7 +134,7 @@ def synchronization_factor(distance: Any, angle: Any, speed: Any, angular_speed:
     raw = np.clip(t_o / np.maximum(t_p, _TINY), lo, hi)
     if reach is None or reach <= position_tol:
         return raw
-    weight = (1.0 - np.minimum(log_p / math.log(reach / position_tol), 1.0)) ** 2
+    weight = (1.0 - np.minimum(log_p / math.log(reach / position_tol), 1.0)) ** power
     return raw ** weight
 
 
@@ -199,10 +210,13 @@ class PoseDS(_PoseDataDS):
         Position tolerance (data units, e.g. m) used by :meth:`state_space`.
     angle_tol : float, default 1e-2
         Orientation tolerance in radians used by :meth:`state_space` and the coupling.
-    coupling : {"time", "none"}, default "time"
-        Orientation clocked by the position's progress (calibrated to be neutral at the
-        demonstrations' reach, module docstring), or the two parts independent. Model files
-        written before this option load with ``"none"`` (their behaviour).
+    coupling : {"time", "arrival", "none"}, default "time"
+        ``"time"``: the orientation clocked by the position's progress, calibrated to be
+        neutral over the demonstrated motion (module docstring); ``"arrival"``: the raw clock
+        s (w = 1) over the whole path, which synchronizes the arrivals from any start but
+        re-times the demonstrated orientation motion too; ``"none"``: the two parts
+        independent. Model files written before this option load with ``"none"`` (their
+        behaviour).
 
     Attributes
     ----------
@@ -214,8 +228,8 @@ class PoseDS(_PoseDataDS):
         Their ``to_dict()`` forms (what model files store).
     clock_reach_ : float or None
         The demonstrations' reach R: the largest distance of a training position from the
-        target position (data units), where the coupling's clock is neutral. ``None`` in
-        model files written before the calibration (their raw clock, w = 1).
+        target position (data units), where the clock of ``coupling="time"`` is neutral.
+        ``None`` in model files written before the calibration (their raw clock, w = 1).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
@@ -275,14 +289,15 @@ class PoseDS(_PoseDataDS):
     def _after_load(self) -> None:
         super()._after_load()
         reach = self.clock_reach_
-        self._clock_log_reach = (math.log(reach / self.position_tol)
-                                 if reach is not None and reach > self.position_tol else None)
+        calibrated = self.coupling == "time" and reach is not None and reach > self.position_tol
+        self._clock_log_reach = math.log(reach / self.position_tol) if calibrated else None
+        self._clock_power = CLOCK_WEIGHT_POWER
         self._fp = self.position_._predict
         self._fo = self.orientation_._predict
         self._fp_point = point_function(self.position_)
         self._fo_point = self.orientation_._fast.velocity
         check_option(self.coupling, "coupling", COUPLINGS)
-        self._coupled = self.coupling == "time"
+        self._coupled = self.coupling != "none"
         self._target_pos = np.asarray(self.attractor_[:3], dtype=float)
         self._target_quat = np.asarray(self.attractor_[3:], dtype=float)
 
@@ -324,7 +339,7 @@ class PoseDS(_PoseDataDS):
         raw = min(max(t_o / max(t_p, _TINY), lo), hi)
         if self._clock_log_reach is None:
             return raw
-        return raw ** ((1.0 - min(log_p / self._clock_log_reach, 1.0)) ** 2)
+        return raw ** ((1.0 - min(log_p / self._clock_log_reach, 1.0)) ** self._clock_power)
 
     def clock_rate(self, X: np.ndarray, uncoupled: np.ndarray) -> np.ndarray:
         """σ (n,) of the coupling at poses ``X`` (n, 7), given the uncoupled twists (n, 6)."""
@@ -333,12 +348,13 @@ class PoseDS(_PoseDataDS):
         return synchronization_factor(
             d, theta, np.linalg.norm(uncoupled[:, :3], axis=1),
             np.linalg.norm(uncoupled[:, 3:], axis=1), position_tol=self.position_tol,
-            angle_tol=self.angle_tol, reach=self.clock_reach_)
+            angle_tol=self.angle_tol, power=self._clock_power,
+            reach=None if self._clock_log_reach is None else self.clock_reach_)
 
     def stability_certificate(self) -> PoseCertificate:
         """Both parts' certificates (``.position``, ``.orientation``, ``.holds``)."""
         check_is_fitted(self, self._state_attributes)
-        scale = SYNC_BOUNDS[0] if self.coupling == "time" else 1.0
+        scale = SYNC_BOUNDS[0] if self.coupling != "none" else 1.0
         return PoseCertificate(self.position_.stability_certificate(),
                                self.orientation_.stability_certificate(), scale)
 
