@@ -65,6 +65,7 @@ def test_plot_and_simulate(gmr_model, tmp_path, capsys):
 def test_datasets_lists_sources(capsys):
     code, out, _ = run(capsys, "datasets")
     assert code == 0 and "builtin:thesis3d" in out and "lasa:Sshape" in out and "seds" in out
+    assert "builtin:robottasks-pouring" in out and "builtin:robottasks-openbox" in out
 
 
 def test_errors_are_one_line(gmr_model, tmp_path, capsys):
