@@ -15,10 +15,35 @@ A Dirichlet process (concentration α) is the prior on the mixing weights.
 Inference follows the parallel restricted sampler with sub-clusters of Chang & Fisher (2013):
 given the component parameters, all labels are drawn at once (vectorized over points); every
 component keeps two sub-clusters whose labels are drawn the same way; a component is split
-into its sub-clusters, or two components merged, by a Metropolis-Hastings test on the ratio
-of collapsed partition posteriors α^K Π_k Γ(n_k) f(data_k), where f is the NIW marginal of
-the positions times the inverse-gamma marginal of the tangent vectors (the mean direction of a
-group is its normalized resultant, a plug-in estimate rather than a sampled parameter).
+into its sub-clusters, or two components merged, by a Metropolis-Hastings test
+(:func:`subcluster_log_ratio`) on the ratio of collapsed partition posteriors
+α^K Π_k Γ(n_k) f(data_k), where f is the NIW marginal of the positions times the
+inverse-gamma marginal of the tangent vectors (the mean direction of a group is its normalized
+resultant, a plug-in estimate rather than a sampled parameter).
+
+The exact ratio in the augmented space. Chang & Fisher (2013) keep the sub-cluster labels
+z̄ as auxiliary variables whose conditional is the posterior of a two-component model of the
+component's own data, p(z̄_k | x_k) = DM(z̄_k; α/2, α/2) f(x_kl) f(x_kr) / Z_k (DM: the
+Dirichlet-multinomial of the sub-cluster weights, Z_k its sum over all 2^{n_k} sub-labellings).
+Splitting k along z̄_k, with the children's new sub-labels drawn from their own conditional,
+and its reverse, the merge that makes the two children the sub-clusters of the merged
+component, then have
+
+    log H_split = log α + Σ_c [log Γ(n_c) + log f(x_c)] − log Γ(n_k) − log f(x_k)
+                  − log p({z̄_k} | x_k),
+    log H_merge = −(log H_split of the merged component along z̄ = the two old components),
+
+where {z̄_k} is the unordered sub-partition (p of both labellings: the merge's orientation of
+the two old components is arbitrary), so the pair is symmetric. Chang & Fisher's published
+split ratio is the first line without the last term (exact when the sub-cluster posterior is
+a point mass on the current z̄_k); their merge ratio replaces log p({z̄_k} | x_k) by log DM
+alone, which is not the reverse of their split. Here the term is computed exactly, by
+enumeration, for components of at most :data:`EXACT_SUBLABEL_POINTS` points (whose children's
+sub-labels are then also drawn exactly), and taken as 0 (Chang & Fisher's approximation, Z_k
+being a sum over 2^{n_k} terms) above. Not in the ratio: the selection of the moves (every
+component is proposed for a split at once, merges pair nearest neighbours) and the sweeps,
+which sample the untempered model while split / merge test the tempered one; the chain as a
+whole is therefore a search, and the returned partition is the best one visited.
 
 To keep the number of components from growing with the sheer number of samples along smooth
 trajectories, the split / merge tests (and the partition score used to pick the returned sample)
@@ -35,7 +60,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.special import gammaln
+from scipy.special import gammaln, logsumexp
 
 from .._validation import check_positive_float, check_positive_int
 from ..math.gaussian import gaussian_log_pdf
@@ -50,7 +75,11 @@ from ._niw import (
 )
 from .consistency import unit_directions
 
-__all__ = ["DAMM", "mean_directions", "geodesic_sq", "merge_straight"]
+__all__ = ["DAMM", "mean_directions", "geodesic_sq", "merge_straight", "subcluster_log_ratio",
+           "EXACT_SUBLABEL_POINTS"]
+
+#: Components up to this size get the exact sub-label term of the split / merge ratio.
+EXACT_SUBLABEL_POINTS = 12
 
 
 def _normalize_rows(R: np.ndarray) -> np.ndarray:
@@ -79,6 +108,40 @@ def mean_directions(U: np.ndarray, weights: np.ndarray, labels: np.ndarray, n_gr
 def geodesic_sq(U: np.ndarray, M: np.ndarray) -> np.ndarray:
     """Squared geodesic angle θ² = ‖Log_m(u)‖² between unit rows of U (N, d) and M (G, d)."""
     return np.arccos(np.clip(U @ M.T, -1.0, 1.0)) ** 2
+
+
+def subcluster_log_ratio(log_alpha: float, tau: float, n: np.ndarray, L: np.ndarray,
+                         n_sub: np.ndarray, L_sub: np.ndarray,
+                         sub_log_prob: np.ndarray | float = 0.0) -> np.ndarray:
+    """log Metropolis–Hastings ratio of splitting components into their two sub-clusters.
+
+    Chang & Fisher (2013), "Parallel sampling of DP mixture models using sub-cluster splits",
+    in the augmented space of the sub-cluster labels (see the module doc)::
+
+        log α + Σ_c [log Γ(τ n_c) + L_c] − log Γ(τ n) − L − log p(z̄ | x)
+
+    The reverse merge of the two sub-clusters has ratio −(this value). With τ < 1 the counts
+    are tempered like the marginals.
+
+    Parameters
+    ----------
+    log_alpha, tau : float
+        log DP concentration and the tempering weight.
+    n, L : ndarray (G,)
+        Size and (tempered) log marginal of each component.
+    n_sub, L_sub : ndarray (G, 2)
+        The same for its two sub-clusters (both non-empty).
+    sub_log_prob : ndarray (G,) or float
+        log p(z̄ | x) of the sub-labels under their own conditional (≤ 0); 0 is Chang &
+        Fisher's approximation.
+
+    Returns
+    -------
+    ndarray (G,)
+    """
+    n_sub = np.asarray(n_sub, dtype=float)
+    return (log_alpha + np.sum(gammaln(tau * n_sub) + L_sub, axis=-1)
+            - gammaln(tau * np.asarray(n, dtype=float)) - L - sub_log_prob)
 
 
 def merge_straight(X: np.ndarray, U: np.ndarray, w: np.ndarray, labels: np.ndarray,
@@ -344,6 +407,44 @@ class _Sampler:
         ssq = np.bincount(labels, weights=self.w * th2, minlength=G)
         return M, R, m, ssq
 
+    def _masked_log_marginal(self, idx: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Tempered log f of the groups B (G, n) ⊂ the points ``idx`` (n,), 0/1 memberships."""
+        d = self.X.shape[1]
+        B = B.astype(float)
+        R = B @ self.wU[idx]
+        M = _normalize_rows(R)
+        th2 = np.arccos(np.clip(M @ self.U[idx].T, -1.0, 1.0)) ** 2
+        return self._log_marginal(B.sum(axis=1), B @ self.X[idx],
+                                  (B @ self.outer[idx]).reshape(len(B), d, d),
+                                  (d - 1) * (B @ self.w[idx]),
+                                  np.sum(B * self.w[idx] * th2, axis=1))
+
+    def _sub_label_scores(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every sub-labelling (2^n, n) of the points ``idx`` and its unnormalized log
+        p(z̄ | x) = log DM(z̄; α/2, α/2) + log f(x_l) + log f(x_r) (tempered counts)."""
+        n, t, a = len(idx), self.tau, self.alpha
+        B = (np.arange(2 ** n)[:, None] >> np.arange(n)[None, :]) & 1
+        n1 = t * B.sum(axis=1)
+        dm = (gammaln(a) - 2.0 * gammaln(0.5 * a) + gammaln(t * n - n1 + 0.5 * a)
+              + gammaln(n1 + 0.5 * a) - gammaln(t * n + a))
+        return B, dm + self._masked_log_marginal(idx, 1 - B) + self._masked_log_marginal(idx, B)
+
+    def _sub_label_log_prob(self, idx: np.ndarray, side: np.ndarray) -> float:
+        """Exact log p({z̄ = ``side``} | x_idx) of the unordered sub-partition (both labellings
+        ``side`` and 1 − ``side``: the split ignores which side is which) for at most
+        :data:`EXACT_SUBLABEL_POINTS` points, else 0 (Chang & Fisher's approximation)."""
+        if len(idx) > EXACT_SUBLABEL_POINTS:
+            return 0.0
+        _, score = self._sub_label_scores(idx)
+        code = int(np.sum(np.asarray(side, dtype=int) << np.arange(len(idx))))
+        return float(np.logaddexp(score[code], score[2 ** len(idx) - 1 - code])
+                     - logsumexp(score))
+
+    def _draw_sub_labels(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Sub-labels (n,) of the points ``idx`` drawn from their exact conditional."""
+        B, score = self._sub_label_scores(idx)
+        return B[np.argmax(score + rng.gumbel(size=len(score)))]
+
     def _groups(self, z: np.ndarray, sub: np.ndarray) -> dict:
         """Cached statistics and log marginals of the components and of their sub-clusters."""
         K = int(z.max()) + 1
@@ -419,8 +520,12 @@ class _Sampler:
         t = self.tau
         scnt, sL = st["scnt"].reshape(K, 2), st["sL"].reshape(K, 2)
         ok = (scnt.min(axis=1) > 0) & (age >= burn)
-        log_h = (np.log(self.alpha) + gammaln(np.maximum(t * scnt, 1e-300)).sum(axis=1)
-                 + sL.sum(axis=1) - gammaln(t * st["cnt"]) - st["L"])
+        sub_lp = np.zeros(K)
+        for k in np.flatnonzero(ok & (st["cnt"] <= EXACT_SUBLABEL_POINTS)):
+            idx = np.flatnonzero(z == k)
+            sub_lp[k] = self._sub_label_log_prob(idx, sub[idx])
+        log_h = subcluster_log_ratio(np.log(self.alpha), t, st["cnt"], st["L"],
+                                     np.where(ok[:, None], scnt, 1.0), sL, sub_lp)
         accept = ok & (np.log(rng.random(K)) < log_h)
         if not accept.any():
             return z, sub, age, False
@@ -434,7 +539,11 @@ class _Sampler:
         age = np.asarray(new_age)
         for k in np.r_[np.flatnonzero(accept), np.arange(K, len(age))]:
             members = z == k
-            sub = np.where(members, self._init_sub(members, rng), sub)
+            if members.sum() <= EXACT_SUBLABEL_POINTS:  # the ratio's exact reverse move
+                idx = np.flatnonzero(members)
+                sub[idx] = self._draw_sub_labels(idx, rng)
+            else:
+                sub = np.where(members, self._init_sub(members, rng), sub)
         return z, sub, age, True
 
     def _merge(self, z: np.ndarray, sub: np.ndarray, age: np.ndarray, st: dict, burn: int,
@@ -443,7 +552,7 @@ class _Sampler:
         K = len(st["cnt"])
         if K < 2:
             return z, sub, age, False
-        cnt, L = st["cnt"], st["L"]
+        cnt = st["cnt"]
         mu = st["s1"] / np.maximum(cnt, 1e-300)[:, None]
         dist = np.sum((mu[:, None] - mu[None]) ** 2, axis=2)
         np.fill_diagonal(dist, np.inf)
@@ -455,15 +564,19 @@ class _Sampler:
             j = int(np.argmin(np.where(taken, np.inf, dist[k])))
             if not np.isfinite(dist[k, j]) or min(age[k], age[j]) < burn:
                 continue
-            t = self.tau
             log_u = np.log(rng.random())
-            base = (gammaln(t * (cnt[k] + cnt[j])) - np.log(self.alpha)
-                    - gammaln(t * cnt[k]) - L[k] - gammaln(t * cnt[j]) - L[j])
             # Screen with Σθ²_merged ≈≥ Σθ²_k + Σθ²_j (each group's resultant direction nearly
-            # minimizes its own Σθ²), which bounds the merged marginal from above.
-            if base + self._merged_log_marginal(z, st, k, j, bound=True) < log_u:
+            # minimizes its own Σθ²), which bounds the merged marginal from above (and the
+            # sub-label term log p ≤ 0 only lowers the ratio).
+            if self._merge_log_ratio(st, k, j, self._merged_log_marginal(z, st, k, j, bound=True)
+                                     ) < log_u:
                 continue
-            if log_u < base + self._merged_log_marginal(z, st, k, j):
+            sub_lp = 0.0
+            if cnt[k] + cnt[j] <= EXACT_SUBLABEL_POINTS:
+                idx = np.flatnonzero((z == k) | (z == j))
+                sub_lp = self._sub_label_log_prob(idx, z[idx] == j)
+            if log_u < self._merge_log_ratio(st, k, j, self._merged_log_marginal(z, st, k, j),
+                                             sub_lp):
                 # The two old components become the sub-clusters of the merged one.
                 sub = np.where(z == k, 0, np.where(z == j, 1, sub))
                 z = np.where(z == j, k, z)
@@ -474,6 +587,14 @@ class _Sampler:
             return z, sub, age, False
         used, z = np.unique(z, return_inverse=True)
         return z, sub, age[used], True
+
+    def _merge_log_ratio(self, st: dict, k: int, j: int, merged_L: float,
+                         sub_lp: float = 0.0) -> float:
+        """log MH ratio of merging k and j: −(that of splitting k ∪ j back into k and j)."""
+        cnt, L = st["cnt"], st["L"]
+        return -float(subcluster_log_ratio(
+            np.log(self.alpha), self.tau, cnt[k] + cnt[j], merged_L,
+            np.array([cnt[k], cnt[j]]), np.array([L[k], L[j]]), sub_lp))
 
     def _merged_log_marginal(self, z: np.ndarray, st: dict, k: int, j: int, *,
                              bound: bool = False) -> float:
