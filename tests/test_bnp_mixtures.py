@@ -22,6 +22,7 @@ from stableds.mixture.consistency import direction_spread, unit_directions
 from stableds.mixture.damm import geodesic_sq, mean_directions, merge_straight
 from stableds.mixture.pcgmm import (
     _components,
+    _gibbs,
     _SmallNIW,
     _Tables,
     default_length_scale,
@@ -227,17 +228,21 @@ def _check_tables(tab: _Tables, X: np.ndarray) -> None:
 def test_pcgmm_tables_follow_links_through_moves():
     rng = np.random.default_rng(1)
     X = rng.normal(size=(25, 2))
+    Wa = pc_similarity(X, rng.normal(size=(25, 2)), 0.5) + np.eye(25)
     prior = default_niw_prior(X, kappa0=1.0)
     tab = _Tables(X, prior, rng.integers(0, 25, 25))
     _check_tables(tab, X)
-    for _ in range(300):
+    for _ in range(400):
         i = int(rng.integers(25))
-        tab.unlink(i)
+        w = tab.conditional(i, Wa[i])  # evaluates removing c_i; changes nothing
+        assert w.shape == (25,) and np.all(w > 0)
         _check_tables(tab, X)
-        if rng.random() < 0.5:  # as in a sweep: the merge gains (cached) precede the link
-            tab.merge_gains(tab.table[i])
-        tab.link(i, int(rng.integers(25)))
+        # Any new link (self, same table, a leaf's old table, another table) keeps the
+        # tables = components of the links, with consistent statistics.
+        tab.relink(i, int(rng.integers(25)) if rng.random() < 0.8 else i)
         _check_tables(tab, X)
+    with pytest.raises(RuntimeError, match="must follow conditional"):
+        tab.relink(0, 1)
 
 
 def _joint(X, W, alpha, prior, links):
@@ -256,7 +261,6 @@ def test_pcgmm_gibbs_conditional_matches_brute_force():
     links = np.array([1, 2, 0, 3, 3, 4])
     for i in range(6):
         tab = _Tables(X, prior, links)
-        tab.unlink(i)
         p = link_conditional(tab, Wa, i)
         brute = []
         for j in range(6):
@@ -265,6 +269,42 @@ def test_pcgmm_gibbs_conditional_matches_brute_force():
             brute.append(_joint(X, W, alpha, prior, c))
         brute = np.exp(np.array(brute) - max(brute))
         np.testing.assert_allclose(p / p.sum(), brute / brute.sum(), rtol=1e-8)
+
+
+def _canonical(labels: np.ndarray) -> tuple:
+    first: dict[int, int] = {}
+    return tuple(first.setdefault(int(v), len(first)) for v in labels)
+
+
+def test_pcgmm_chain_equals_brute_force_gibbs_on_the_same_seed():
+    """The cached, lazily-updated sampler draws the same chain as collapsed Gibbs written
+    out by brute force (joint probability of every candidate link), from the same stream."""
+    X, V, _ = _segments(7, seed=3)
+    n, alpha, n_iter = len(X), 2.0, 3
+    W = pc_similarity(X, V, default_length_scale(X))
+    prior = default_niw_prior(X, kappa0=1.0)
+    labels, lp = _gibbs(X, W, alpha, prior, n_iter, np.random.default_rng(7), None)
+
+    rng = np.random.default_rng(7)
+    Wa = W + alpha * np.eye(n)
+    cum = np.cumsum(Wa, axis=1)
+    links = np.array([min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1],
+                                              side="right")), n - 1) for i in range(n)])
+    best = (-np.inf, None)
+    for _ in range(n_iter):
+        for i in rng.permutation(n):
+            joint = []
+            for j in range(n):
+                c = links.copy()
+                c[i] = j
+                joint.append(_joint(X, W, alpha, prior, c))
+            cw = np.cumsum(np.exp(np.array(joint) - max(joint)))
+            links[i] = min(int(np.searchsorted(cw, rng.random() * cw[-1], side="right")), n - 1)
+        value = _joint(X, W, alpha, prior, links)
+        if value > best[0]:
+            best = (value, _components(links))
+    assert _canonical(labels) == _canonical(best[1]) and len(set(labels.tolist())) > 1
+    assert lp == pytest.approx(best[0], rel=1e-10)
 
 
 def test_default_length_scale_rule():

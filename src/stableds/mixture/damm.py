@@ -36,14 +36,16 @@ component, then have
 where {z̄_k} is the unordered sub-partition (p of both labellings: the merge's orientation of
 the two old components is arbitrary), so the pair is symmetric. Chang & Fisher's published
 split ratio is the first line without the last term (exact when the sub-cluster posterior is
-a point mass on the current z̄_k); their merge ratio replaces log p({z̄_k} | x_k) by log DM
-alone, which is not the reverse of their split. Here the term is computed exactly, by
-enumeration, for components of at most :data:`EXACT_SUBLABEL_POINTS` points (whose children's
-sub-labels are then also drawn exactly), and taken as 0 (Chang & Fisher's approximation, Z_k
-being a sum over 2^{n_k} terms) above. Not in the ratio: the selection of the moves (every
-component is proposed for a split at once, merges pair nearest neighbours) and the sweeps,
-which sample the untempered model while split / merge test the tempered one; the chain as a
-whole is therefore a search, and the returned partition is the best one visited.
+a point mass on the current z̄_k); the merge test of DPMMSubClusters.jl (Dinari et al.'s
+implementation) puts log DM(z̄) in its place, which is not the reverse of its split test.
+Here the term is computed exactly, by enumeration, for components of at most
+:data:`EXACT_SUBLABEL_POINTS` points (whose children's sub-labels are then also drawn
+exactly), and taken as 0 (Chang & Fisher's approximation, Z_k being a sum over 2^{n_k}
+terms) above. The term is ≥ 0, so the approximation errs towards fewer components. Not in
+the ratio: the selection of the moves (every component is proposed for a split at once,
+merges pair nearest neighbours) and the sweeps, which sample the untempered model while
+split / merge test the tempered one; the chain as a whole is therefore a search, and the
+returned partition is the best one visited.
 
 To keep the number of components from growing with the sheer number of samples along smooth
 trajectories, the split / merge tests (and the partition score used to pick the returned sample)

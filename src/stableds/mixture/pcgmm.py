@@ -34,6 +34,15 @@ tables while pooling two identical position distributions gains more than that l
 ``direction_gate=True`` (not in the paper) sets Δ_ij = 0 beyond 90° and keeps them apart.
 
 The returned mixture's components have the NIW posterior-mean covariances (regularized, SPD).
+
+Implementation (same conditional, same random stream as the plain collapsed Gibbs sweep;
+tested against it written out by brute force): every table keeps flat sufficient statistics
+``[n, Σx, Σxxᵀ]`` so that the merge gains of the leaving part S with all K tables are one
+vectorized evaluation with tabulated count terms and a closed-form log-det (d ≤ 3); a
+customer nobody links to leaves alone (no connectivity search, its L tabulated), otherwise S
+is found by pointer doubling over its table's (cached) members; and removing c_i is only
+evaluated: the tables change only when the new link changes the partition (a few percent of
+the steps once the chain has settled).
 """
 
 from __future__ import annotations
@@ -94,22 +103,30 @@ def pc_similarity(X: np.ndarray, X_dot: np.ndarray, length_rate: float, *,
     A pair involving a zero-velocity point has cos = 0 (the authors' NaN rule), so its
     directionality factor is 1. ``direction_gate``: pairs more than 90° apart get Δ = 0.
     """
-    U, moving = unit_directions(X_dot)
-    cos = np.clip(U @ U.T, -1.0, 1.0)
-    cos[~(moving[:, None] & moving[None, :])] = 0.0
-    direc = 1.0 + cos
-    if direction_gate:
-        direc[cos <= 0.0] = 0.0
     from scipy.spatial.distance import cdist
 
-    return direc * np.exp(-length_rate * cdist(X, X))
+    U, moving = unit_directions(X_dot)
+    cos = U @ U.T
+    np.clip(cos, -1.0, 1.0, out=cos)
+    if not moving.all():
+        cos[~(moving[:, None] & moving[None, :])] = 0.0
+    gate = cos <= 0.0 if direction_gate else None
+    direc = np.add(cos, 1.0, out=cos)
+    if gate is not None:
+        direc[gate] = 0.0
+    out = cdist(X, X)  # the N × N temporaries are reused in place
+    np.multiply(out, -length_rate, out=out)
+    np.exp(out, out=out)
+    return np.multiply(direc, out, out=out)
 
 
 class _SmallNIW:
     """NIW log marginal for integer counts 0..N with the count-only terms tabulated.
 
-    Equal to :func:`~stableds.mixture._niw.niw_log_marginal` (tested); ``log|Ψ_n|`` is written
-    out for d ≤ 3 so that one call on a few tables costs a handful of numpy operations.
+    Equal to :func:`~stableds.mixture._niw.niw_log_marginal` (tested). Groups are rows of
+    flat statistics ``[n, Σx, upper triangle of Σxxᵀ]`` (:meth:`flat_features`), so that
+    merging two groups is one addition; ``log|Ψ_n|`` is written out for d ≤ 3, and one call on
+    a few tables costs a dozen numpy operations.
     """
 
     def __init__(self, prior: NIWPrior, n_max: int) -> None:
@@ -120,132 +137,212 @@ class _SmallNIW:
         self.kn = prior.kappa0 + n
         lgam = np.sum(gammaln(0.5 * vn[:, None] - prior.half_j), axis=1)
         self.base = (-0.5 * n * d * LOG_PI + lgam - 0.5 * d * np.log(self.kn) + prior.log_const)
+        # One gather per call: [base, ν_n/2, 1/κ_n] by count.
+        self.by_count = np.column_stack([self.base, self.half_vn, 1.0 / self.kn])
+        self.iu = np.triu_indices(d)
         self.b0 = prior.kappa0 * prior.mu0
-        self.psi_plus = prior.psi_plus
+        self.psi_flat = prior.psi_plus[self.iu]
         self.d = d
 
-    def __call__(self, cnt: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
-        c = cnt.astype(np.intp)
-        b = self.b0 + s1
-        if self.d == 2:  # the three entries of the symmetric Ψ_n only
-            P, ik = self.psi_plus, 1.0 / self.kn[c]
-            b0, b1 = b[:, 0], b[:, 1]
-            m00 = P[0, 0] + s2[:, 0, 0] - b0 * b0 * ik
-            m11 = P[1, 1] + s2[:, 1, 1] - b1 * b1 * ik
-            m01 = P[0, 1] + s2[:, 0, 1] - b0 * b1 * ik
-            return self.base[c] - self.half_vn[c] * np.log(m00 * m11 - m01 * m01)
-        M = self.psi_plus + s2 - (b[:, :, None] * b[:, None, :]) / self.kn[c][:, None, None]
-        if self.d == 1:
-            det = M[:, 0, 0]
-        elif self.d == 3:
-            det = (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
-                   - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
-                   + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0]))
+    def flat_features(self, X: np.ndarray) -> np.ndarray:
+        """Flat statistics of single points, (N, 1 + d + d(d+1)/2)."""
+        i, j = self.iu
+        return np.hstack([np.ones((len(X), 1)), X, X[:, i] * X[:, j]])
+
+    def flat(self, S: np.ndarray) -> np.ndarray:
+        """log marginal of each row of flat statistics S (G, 1 + d + d(d+1)/2), shape (G,)."""
+        d = self.d
+        t = self.by_count[S[:, 0].astype(np.intp)]
+        B = S[:, 1:1 + d] + self.b0
+        i, j = self.iu
+        M = S[:, 1 + d:] + self.psi_flat - B[:, i] * B[:, j] * t[:, 2:3]
+        if d == 1:
+            logdet = np.log(M[:, 0])
+        elif d == 2:  # entries 00, 01, 11
+            logdet = np.log(M[:, 0] * M[:, 2] - M[:, 1] * M[:, 1])
+        elif d == 3:  # entries 00, 01, 02, 11, 12, 22
+            logdet = np.log(M[:, 0] * (M[:, 3] * M[:, 5] - M[:, 4] * M[:, 4])
+                            - M[:, 1] * (M[:, 1] * M[:, 5] - M[:, 4] * M[:, 2])
+                            + M[:, 2] * (M[:, 1] * M[:, 4] - M[:, 3] * M[:, 2]))
         else:
-            return self.base[c] - self.half_vn[c] * np.linalg.slogdet(M)[1]
-        return self.base[c] - self.half_vn[c] * np.log(det)
+            full = np.zeros((len(S), d, d))
+            full[:, i, j] = M
+            full[:, j, i] = M
+            logdet = np.linalg.slogdet(full)[1]
+        return t[:, 0] - t[:, 1] * logdet
+
+    def __call__(self, cnt: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        """log marginal of groups given as ``n`` (G,), ``Σx`` (G, d), ``Σxxᵀ`` (G, d, d)."""
+        i, j = self.iu
+        return self.flat(np.column_stack([cnt, s1, s2[:, i, j]]))
 
 
 class _Tables:
     """Tables of a dd-CRP link state with cached NIW statistics and log marginals.
 
-    ``table[i]`` is i's table slot; slot t holds n_t, Σx, Σxxᵀ and L(t) (all 0 for a free
-    slot, so that a merge gain with a free slot is 0). Slots are reused lowest first, so the
-    ``top`` used slots stay few. ``indeg`` counts the customers linking to each customer, so
-    that unlinking a customer nobody links to needs no connectivity search.
+    ``table[i]`` is i's table slot; slot t holds the flat statistics ``[n_t, Σx, Σxxᵀ (upper
+    triangle)]`` and L(t) (all 0 for a free slot). Slots are reused lowest first, so the ``top``
+    used slots stay few. ``indeg`` counts the customers linking to each customer, so that the
+    part that leaves with a customer nobody links to (a leaf, the common case) is known without
+    a connectivity search; its L is tabulated.
+
+    A Gibbs step is :meth:`conditional` then :meth:`relink`. The state is changed only when the
+    new link changes the partition (a few percent of the steps once the chain has settled):
+    removing c_i is evaluated, not applied.
     """
 
     def __init__(self, X: np.ndarray, prior: NIWPrior, links: np.ndarray) -> None:
         self.X, self.prior = X, prior
         n, d = X.shape
         self.L = _SmallNIW(prior, 2 * n)  # merged counts of A with itself
-        self.outer = X[:, :, None] * X[:, None, :]
+        self.F = self.L.flat_features(X)
+        self.L1 = self.L.flat(self.F)  # L of each singleton
         self.links = links.copy()
         self.indeg = np.bincount(self.links, minlength=n) - (self.links == np.arange(n))
         self.table = _components(self.links)
         K = int(self.table.max()) + 1
-        self.cnt = np.zeros(n)
-        self.s1 = np.zeros((n, d))
-        self.s2 = np.zeros((n, d, d))
+        self.stat = np.zeros((n, self.F.shape[1]))
+        for c in range(self.F.shape[1]):
+            self.stat[:K, c] = np.bincount(self.table, weights=self.F[:, c], minlength=K)
         self.lml = np.zeros(n)
+        self.lml[:K] = self.L.flat(self.stat[:K])
         self.active = np.zeros(n, dtype=bool)
-        cnt, s1, s2 = sufficient_statistics(X, self.table, K)
-        self.cnt[:K], self.s1[:K], self.s2[:K] = cnt, s1, s2
-        self.lml[:K] = self.L(cnt, s1, s2)
         self.active[:K] = True
         self.top = K
-        self._merged: tuple[int, np.ndarray] | None = None
+        self._members: dict[int, np.ndarray] = {}  # slot -> sorted customers, while unchanged
+        self._plan: tuple | None = None
 
-    def unlink(self, i: int) -> None:
-        """Set c_i = i, splitting i's table when i was not on its cycle."""
-        self._merged = None
-        old = int(self.links[i])
-        if old == i:
-            return
-        self.links[i] = i
-        self.indeg[old] -= 1
-        t = self.table[i]
-        if self.indeg[i] == 0:
-            if self.cnt[t] == 1:
-                return
-            comp = np.array([i])
+    @property
+    def cnt(self) -> np.ndarray:
+        return self.stat[:, 0]
+
+    @property
+    def s1(self) -> np.ndarray:
+        return self.stat[:, 1:1 + self.X.shape[1]]
+
+    @property
+    def s2(self) -> np.ndarray:
+        d = self.X.shape[1]
+        i, j = self.L.iu
+        full = np.zeros((len(self.stat), d, d))
+        full[:, i, j] = self.stat[:, 1 + d:]
+        full[:, j, i] = self.stat[:, 1 + d:]
+        return full
+
+    def _members_of(self, t: int) -> np.ndarray:
+        m = self._members.get(t)
+        if m is None:
+            m = self._members[t] = (self.table == t).nonzero()[0]
+        return m
+
+    def conditional(self, i: int, Wa_i: np.ndarray) -> np.ndarray:
+        """Unnormalized p(c_i = j | c_−i, X) over j (N,) given the row ``Wa_i`` of Δ (α + Δ_ii
+        on the diagonal); remembers what :meth:`relink` needs.
+
+        With c_i removed, i's table A = t splits into S (the customers whose links lead to i)
+        and R = t \\ S (empty when i is on t's cycle). Linking to a point of another table B
+        multiplies Δ_ij by exp(L(S ∪ B) − L(S) − L(B)), to a point of R by
+        exp(L(t) − L(S) − L(R)); all by a common factor.
+        """
+        t, old = int(self.table[i]), int(self.links[i])
+        k, stat, lml = self.top, self.stat, self.lml
+        comp = None
+        if old != i and self.indeg[i] == 0:  # a leaf: S = {i}
+            split, sS, LS = True, self.F[i], self.L1[i]
+            rows = np.empty((k + 1, stat.shape[1]))
+            np.add(stat[:k], sS, out=rows[:k])
+            np.subtract(stat[t], sS, out=rows[k])
+            vals = self.L.flat(rows)
+            L_rest = vals[k]
         else:
-            members = np.flatnonzero(self.table == t)
-            p = np.searchsorted(members, self.links[members])
-            for _ in range(int(np.ceil(np.log2(len(members)))) + 1):  # p = c^(2^k)
-                p = p[p]
-            comp = members[p == np.searchsorted(members, i)]
-            if len(comp) == self.cnt[t]:
-                return  # i was on the cycle: the table stays connected
-        u = int(np.argmin(self.active))
-        self.top = max(self.top, u + 1)
-        self.table[comp] = u
-        self.cnt[u] = len(comp)
-        self.s1[u] = self.X[comp].sum(axis=0)
-        self.s2[u] = self.outer[comp].sum(axis=0)
-        self.active[u] = True
-        self.cnt[t] -= self.cnt[u]
-        self.s1[t] -= self.s1[u]
-        self.s2[t] -= self.s2[u]
-        both = np.array([t, u])
-        self.lml[both] = self.L(self.cnt[both], self.s1[both], self.s2[both])
+            split = False
+            if old != i:
+                members = self._members_of(t)
+                p = members.searchsorted(self.links[members])
+                r = members.searchsorted(i)
+                p[r] = r  # c_i = i
+                for _ in range(int(np.ceil(np.log2(len(members)))) + 1):  # p = c^(2^k)
+                    p = p[p]
+                in_s = p == r
+                split = not in_s.all()  # else i is on the cycle: t stays connected
+                if split:
+                    comp = members[in_s]
+            if split:
+                sS = self.F[comp].sum(axis=0)
+                rows = np.empty((k + 2, stat.shape[1]))
+                np.add(stat[:k], sS, out=rows[:k])
+                np.subtract(stat[t], sS, out=rows[k])
+                rows[k + 1] = sS
+                vals = self.L.flat(rows)
+                L_rest, LS = vals[k], vals[k + 1]
+            else:
+                sS, LS = stat[t], lml[t]
+                vals = self.L.flat(stat[:k] + sS)
+        merged = vals[:k]
+        gains = merged - lml[:k] - LS
+        # A free slot has zero statistics and L = 0: its gain is 0 up to rounding.
+        gains[t] = lml[t] - LS - L_rest if split else 0.0
+        top_gain = max(float(gains.max()), 0.0)  # S itself: gain 0
+        w = Wa_i * np.exp(gains - top_gain).take(self.table)
+        if split:
+            own = np.exp(-top_gain)
+            if comp is None:
+                w[i] = Wa_i[i] * own
+            else:
+                w[comp] = Wa_i[comp] * own
+        self._plan = (i, t, split, comp, sS, LS, L_rest if split else 0.0, merged)
+        return w
 
-    def merge_gains(self, own: int) -> np.ndarray:
-        """L(A ∪ B) − L(A) − L(B) for the used table slots B (0 for A itself and free slots)."""
-        k = self.top
-        merged = self.L(self.cnt[:k] + self.cnt[own], self.s1[:k] + self.s1[own],
-                        self.s2[:k] + self.s2[own])
-        self._merged = (own, merged)  # L(A ∪ B), reused by the link that follows
-        gains = merged - self.lml[:k] - self.lml[own]
-        gains[own] = 0.0
-        gains[~self.active[:k]] = 0.0
-        return gains
-
-    def link(self, i: int, j: int) -> None:
-        """Set c_i = j (i is a root), merging the two tables if they differ."""
+    def relink(self, i: int, j: int) -> None:
+        """Set c_i = j after :meth:`conditional` for i, updating the tables it changes."""
+        plan = self._plan
+        if plan is None or plan[0] != i:
+            raise RuntimeError("relink(i, j) must follow conditional(i, ...).")
+        self._plan = None
+        _, t, split, comp, sS, LS, L_rest, merged = plan
+        old = int(self.links[i])
+        if old != i:
+            self.indeg[old] -= 1
         self.links[i] = j
         if j != i:
             self.indeg[j] += 1
-        a, b = self.table[i], self.table[j]
-        if a == b:
+        b = int(self.table[j])
+        if b == t:
+            if not split:
+                return
+            if comp is None:
+                if j != i:
+                    return  # back into the rest: same partition
+            else:
+                pos = comp.searchsorted(j)
+                if pos == len(comp) or comp[pos] != j:
+                    return
+            u = int(self.active.argmin())  # S becomes a table of its own
+            self.top = max(self.top, u + 1)
+            self.active[u] = True
+            self.table[i if comp is None else comp] = u
+            self.stat[u] = sS
+            self.lml[u] = LS
+            self.stat[t] -= sS
+            self.lml[t] = L_rest
+            self._members.pop(t, None)
+            self._members.pop(u, None)
             return
-        self.table[self.table == a] = b
-        self.cnt[b] += self.cnt[a]
-        self.s1[b] += self.s1[a]
-        self.s2[b] += self.s2[a]
-        cached = self._merged
-        if cached is not None and cached[0] == a and b < len(cached[1]):
-            self.lml[b] = cached[1][b]
+        self.stat[b] += sS  # S joins table b
+        self.lml[b] = merged[b]
+        if split:
+            self.table[i if comp is None else comp] = b
+            self.stat[t] -= sS
+            self.lml[t] = L_rest
         else:
-            self.lml[b] = self.L(self.cnt[b:b + 1], self.s1[b:b + 1], self.s2[b:b + 1])[0]
-        self._merged = None
-        self.active[a] = False
-        self.cnt[a] = 0.0
-        self.s1[a] = 0.0
-        self.s2[a] = 0.0
-        self.lml[a] = 0.0
-        while self.top > 1 and not self.active[self.top - 1]:
-            self.top -= 1
+            self.table[self._members_of(t)] = b
+            self.active[t] = False
+            self.stat[t] = 0.0
+            self.lml[t] = 0.0
+            while self.top > 1 and not self.active[self.top - 1]:
+                self.top -= 1
+        self._members.pop(t, None)
+        self._members.pop(b, None)
 
     def log_likelihood(self) -> float:
         return float(self.lml[self.active].sum())
@@ -445,24 +542,27 @@ def _subsample_step(subsample: int | str, n: int) -> int:
     return check_positive_int(subsample, "subsample")
 
 
-def link_log_prior(W: np.ndarray, alpha: float, links: np.ndarray) -> float:
-    """Σ_i log p(c_i) of the dd-CRP with weights W (diagonal: Δ_ii) and self weight α + Δ_ii."""
+def link_log_prior(W: np.ndarray, alpha: float, links: np.ndarray, *,
+                   row_totals: np.ndarray | None = None) -> float:
+    """Σ_i log p(c_i) of the dd-CRP with weights W (diagonal: Δ_ii) and self weight α + Δ_ii.
+
+    ``row_totals``: W.sum(axis=1) + α when the caller keeps it (a chain evaluates this often).
+    """
     n = len(links)
     rows = np.arange(n)
-    tot = W.sum(axis=1) + alpha
+    tot = W.sum(axis=1) + alpha if row_totals is None else row_totals
     w = W[rows, links] + np.where(links == rows, alpha, 0.0)
     return float(np.sum(np.log(w) - np.log(tot)))
 
 
 def link_conditional(tables: _Tables, Wa: np.ndarray, i: int) -> np.ndarray:
-    """Unnormalized p(c_i = j | c_−i, X) over j (N,), for i already unlinked (c_i = i).
+    """Unnormalized p(c_i = j | c_−i, X) over j (N,) (:meth:`_Tables.conditional`).
 
     ``Wa[i, j]`` = Δ_ij, with α + Δ_ii on the diagonal; linking to a point of another table B
-    multiplies by exp(L(A ∪ B) − L(A) − L(B)) (A: i's table), scaled by a common factor.
+    multiplies by exp(L(A ∪ B) − L(A) − L(B)) (A: the customers that leave with i), scaled by a
+    common factor.
     """
-    gains = tables.merge_gains(tables.table[i])
-    eg = np.exp(gains - gains.max())
-    return Wa[i] * eg[tables.table]
+    return tables.conditional(i, Wa[i])
 
 
 def _gibbs(X: np.ndarray, W: np.ndarray, alpha: float, prior: NIWPrior, n_iter: int,
@@ -481,14 +581,14 @@ def _gibbs(X: np.ndarray, W: np.ndarray, alpha: float, prior: NIWPrior, n_iter: 
                           n - 1) for i in range(n)])
     del cum
     tables = _Tables(X, prior, links)
+    totals = W.sum(axis=1) + alpha
     best_lp, best_labels = -np.inf, tables.table.copy()
     for sweep in range(1, n_iter + 1):
         for i in rng.permutation(n):
-            tables.unlink(i)
-            cw = np.cumsum(link_conditional(tables, Wa, i))
-            j = min(int(np.searchsorted(cw, rng.random() * cw[-1], side="right")), n - 1)
-            tables.link(i, j)
-        lp = link_log_prior(W, alpha, tables.links) + tables.log_likelihood()
+            cw = tables.conditional(i, Wa[i]).cumsum()
+            j = min(int(cw.searchsorted(rng.random() * cw[-1], side="right")), n - 1)
+            tables.relink(i, j)
+        lp = link_log_prior(W, alpha, tables.links, row_totals=totals) + tables.log_likelihood()
         if lp > best_lp:
             best_lp, best_labels = lp, tables.table.copy()
         if callback is not None:
