@@ -39,14 +39,14 @@ Implementation (same conditional, same random stream as the plain collapsed Gibb
 tested against it written out by brute force): every table keeps flat sufficient statistics
 ``[n, Σx, Σxxᵀ]`` so that the merge gains of the leaving part S with all K tables are one
 vectorized evaluation with tabulated count terms and a closed-form log-det (d ≤ 3); a
-customer nobody links to leaves alone (no connectivity search, its L tabulated), otherwise S
-is found by pointer doubling over its table's (cached) members; and removing c_i is only
-evaluated: the tables change only when the new link changes the partition (a few percent of
-the steps once the chain has settled).
+customer nobody links to leaves alone (its L tabulated), otherwise S is found by walking the
+in-links from i; and removing c_i is only evaluated: the tables change only when the new link
+changes the partition (rare once the chain has settled; figures in benchmarks/README.md).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -182,13 +182,12 @@ class _Tables:
 
     ``table[i]`` is i's table slot; slot t holds the flat statistics ``[n_t, Σx, Σxxᵀ (upper
     triangle)]`` and L(t) (all 0 for a free slot). Slots are reused lowest first, so the ``top``
-    used slots stay few. ``indeg`` counts the customers linking to each customer, so that the
-    part that leaves with a customer nobody links to (a leaf, the common case) is known without
-    a connectivity search; its L is tabulated.
+    used slots stay few. ``children`` holds the customers linking to each customer: the part
+    that leaves with a customer is found by walking them (a leaf, the common case, leaves
+    alone, and its L is tabulated).
 
     A Gibbs step is :meth:`conditional` then :meth:`relink`. The state is changed only when the
-    new link changes the partition (a few percent of the steps once the chain has settled):
-    removing c_i is evaluated, not applied.
+    new link changes the partition: removing c_i is evaluated, not applied.
     """
 
     def __init__(self, X: np.ndarray, prior: NIWPrior, links: np.ndarray) -> None:
@@ -198,7 +197,12 @@ class _Tables:
         self.F = self.L.flat_features(X)
         self.L1 = self.L.flat(self.F)  # L of each singleton
         self.links = links.copy()
-        self.indeg = np.bincount(self.links, minlength=n) - (self.links == np.arange(n))
+        # Who links to whom (self links left out), as Python sets: the part that leaves with
+        # a customer is found by walking them (it is small for most customers).
+        self.children: list[set[int]] = [set() for _ in range(n)]
+        for x, c in enumerate(self.links.tolist()):
+            if c != x:
+                self.children[c].add(x)
         self.table = _components(self.links)
         K = int(self.table.max()) + 1
         self.stat = np.zeros((n, self.F.shape[1]))
@@ -211,6 +215,11 @@ class _Tables:
         self.top = K
         self._members: dict[int, np.ndarray] = {}  # slot -> sorted customers, while unchanged
         self._plan: tuple | None = None
+
+    @property
+    def indeg(self) -> np.ndarray:
+        """Number of other customers linking to each customer."""
+        return np.array([len(c) for c in self.children])
 
     @property
     def cnt(self) -> np.ndarray:
@@ -247,7 +256,8 @@ class _Tables:
         t, old = int(self.table[i]), int(self.links[i])
         k, stat, lml = self.top, self.stat, self.lml
         comp = None
-        if old != i and self.indeg[i] == 0:  # a leaf: S = {i}
+        kids = self.children
+        if old != i and not kids[i]:  # a leaf: S = {i}
             split, sS, LS = True, self.F[i], self.L1[i]
             rows = np.empty((k + 1, stat.shape[1]))
             np.add(stat[:k], sS, out=rows[:k])
@@ -256,17 +266,16 @@ class _Tables:
             L_rest = vals[k]
         else:
             split = False
-            if old != i:
-                members = self._members_of(t)
-                p = members.searchsorted(self.links[members])
-                r = members.searchsorted(i)
-                p[r] = r  # c_i = i
-                for _ in range(int(np.ceil(np.log2(len(members)))) + 1):  # p = c^(2^k)
-                    p = p[p]
-                in_s = p == r
-                split = not in_s.all()  # else i is on the cycle: t stays connected
+            if old != i:  # S: the customers whose links lead to i, with c_i = i
+                kids[old].discard(i)
+                part = [i]
+                for x in part:  # the loop also visits what it appends
+                    if kids[x]:
+                        part.extend(kids[x])
+                kids[old].add(i)
+                split = old not in part  # else i is on the cycle: t stays connected
                 if split:
-                    comp = members[in_s]
+                    comp = np.array(sorted(part))
             if split:
                 sS = self.F[comp].sum(axis=0)
                 rows = np.empty((k + 2, stat.shape[1]))
@@ -283,9 +292,10 @@ class _Tables:
         # A free slot has zero statistics and L = 0: its gain is 0 up to rounding.
         gains[t] = lml[t] - LS - L_rest if split else 0.0
         top_gain = max(float(gains.max()), 0.0)  # S itself: gain 0
-        w = Wa_i * np.exp(gains - top_gain).take(self.table)
+        gains -= top_gain
+        w = Wa_i * np.exp(gains, out=gains).take(self.table)
         if split:
-            own = np.exp(-top_gain)
+            own = math.exp(-top_gain)
             if comp is None:
                 w[i] = Wa_i[i] * own
             else:
@@ -302,10 +312,10 @@ class _Tables:
         _, t, split, comp, sS, LS, L_rest, merged = plan
         old = int(self.links[i])
         if old != i:
-            self.indeg[old] -= 1
+            self.children[old].discard(i)
         self.links[i] = j
         if j != i:
-            self.indeg[j] += 1
+            self.children[j].add(i)
         b = int(self.table[j])
         if b == t:
             if not split:
