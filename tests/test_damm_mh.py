@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.special import gammaln, logsumexp
 
 from stableds.mixture._niw import default_niw_prior, ig_log_marginal, niw_log_marginal
@@ -186,3 +188,28 @@ def test_chain_leaves_the_enumerated_posterior_invariant():
     q = np.real(vec[:, np.argmin(np.abs(w - 1.0))])
     q /= q.sum()
     assert 0.5 * np.abs(q - p).sum() > 0.1
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(3, 6), tau=st.sampled_from([1.0, 0.5]))
+def test_split_then_merge_ratios_cancel_on_random_data(seed, n, tau):
+    """Property: for any data, tempering, component and sub-partition, merging the two
+    children back has exactly the negative log ratio of the split, sub-label term included."""
+    rng = np.random.default_rng(seed)
+    X, V = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    s = _sampler(X, V)
+    s.tau = tau
+    z = np.zeros(n, dtype=int)
+    side = rng.integers(0, 2, n)
+    side[0], side[-1] = 0, 1  # both children non-empty
+    st_ = s._groups(z, side)
+    idx = np.arange(n)
+    lp = s._sub_label_log_prob(idx, side)
+    assert lp <= 1e-12
+    log_h = subcluster_log_ratio(np.log(ALPHA), tau, st_["cnt"], st_["L"],
+                                 st_["scnt"].reshape(1, 2), st_["sL"].reshape(1, 2), lp)[0]
+    z2 = side.copy()
+    st2 = s._groups(z2, np.zeros(n, dtype=int))
+    back = s._merge_log_ratio(st2, 0, 1, s._merged_log_marginal(z2, st2, 0, 1),
+                              s._sub_label_log_prob(idx, z2 == 1))
+    assert back == pytest.approx(-log_h, abs=1e-8)
