@@ -12,8 +12,13 @@
    and position DS; target ≤ 10 s wall on the 2-core machine. Wall and CPU (process) time
    are printed with the machine's load average (other work shares the cores).
 
+Every run saturates the torque at the Panda's motor limits (87 N·m joints 1–4, 12 N·m
+joints 5–7; ``--torque-limits ignore`` switches that off); the arrival lines report the peak
+|τ| sent to the arm and how many control steps were saturated.
+
 Run: OMP_NUM_THREADS=1 python benchmarks/bench_mujoco.py [--starts 10] [--repeats 1]
      [--skip-arrival] [--skip-speed] [--t-max 20] [--figures DIR]
+     [--torque-limits enforce|ignore]
 """
 
 from __future__ import annotations
@@ -70,29 +75,37 @@ def _figures(runs: list, folder: Path, stem: str) -> None:
 
 
 def arrival(panda: MuJoCoPandaArm, models: dict, n_starts: int, t_max: float,
-            figures: Path | None = None) -> None:
+            figures: Path | None = None, torque_limits: str = "enforce") -> None:
     print(f"arrival: {n_starts} starts, 30 N push [1.0, 1.2) s, hold [1.6, 2.1) s, "
-          f"tol 1 mm / 0.01 rad, t_max {t_max:g} s")
+          f"tol 1 mm / 0.01 rad, t_max {t_max:g} s, torque limits {torque_limits}")
     for label, (model, demos) in models.items():
         starts = reachable_starts(panda, demos, n_starts)
+        c0 = time.process_time()
         runs = [simulate_arm(model, panda, s, dt=1e-3, t_max=t_max, tol=1e-3, angle_tol=0.01,
-                             perturbations=PERTURBATIONS) for s in starts]
+                             perturbations=PERTURBATIONS, torque_limits=torque_limits)
+                for s in starts]
+        cpu = time.process_time() - c0
         ok = sum(r.status is RolloutStatus.CONVERGED for r in runs)
         dist = max(r.final_distance for r in runs)
         angle = max((r.orientation_error[-1] for r in runs if r.orientation_error is not None),
                     default=float("nan"))
         times = [r.duration for r in runs]
-        tau = max(float(np.abs(r.tau).max()) for r in runs)
+        tau = max(r.peak_torque for r in runs)
+        tau_small = max(float(np.abs(r.tau[:, 4:]).max()) for r in runs)
+        saturated = [r.saturated_steps for r in runs]
         if figures is not None:
             _figures(runs, figures, "pose" if runs[0].orientation_error is not None
                      else "position")
         print(f"  {label:<40} starts={len(starts):2d} converged={ok:2d}/{len(starts)}  "
               f"max final distance={1e3 * dist:.3f} mm  max final angle={angle:.4f} rad  "
               f"arrival {min(times):.2f}-{max(times):.2f} s (median "
-              f"{statistics.median(times):.2f})  peak |tau|={tau:.1f} N m")
+              f"{statistics.median(times):.2f})  peak |tau|={tau:.1f} N m "
+              f"(joints 5-7: {tau_small:.1f})  saturated steps per run: max "
+              f"{max(saturated)}, total {sum(saturated)}  cpu {cpu:.1f} s")
 
 
-def speed(panda: MuJoCoPandaArm, models: dict, repeats: int) -> None:
+def speed(panda: MuJoCoPandaArm, models: dict, repeats: int,
+          torque_limits: str = "enforce") -> None:
     print(f"speed: 10 s at 1 kHz, load average before: {os.getloadavg()[0]:.1f} "
           f"({os.cpu_count()} cores)")
     for label, (model, demos) in models.items():
@@ -101,7 +114,8 @@ def speed(panda: MuJoCoPandaArm, models: dict, repeats: int) -> None:
         for _ in range(repeats):
             w0, c0 = time.perf_counter(), time.process_time()
             run = simulate_arm(model, panda, start, dt=1e-3, t_max=10.0, tol=NEVER,
-                               angle_tol=NEVER, perturbations=PERTURBATIONS)
+                               angle_tol=NEVER, perturbations=PERTURBATIONS,
+                               torque_limits=torque_limits)
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
         med = statistics.median(walls)
@@ -121,13 +135,15 @@ def main() -> None:
     parser.add_argument("--t-max", type=float, default=20.0, help="arrival time limit (s)")
     parser.add_argument("--figures", type=Path, default=None,
                         help="write the arrival runs' figures (paths, distance, angle) here")
+    parser.add_argument("--torque-limits", choices=["enforce", "ignore"], default="enforce",
+                        help="saturate the torque at the Panda's 87/12 N m (default) or not")
     args = parser.parse_args()
     panda = make_arm("panda-mujoco")
     models = _models()
     if not args.skip_speed:
-        speed(panda, models, args.repeats)
+        speed(panda, models, args.repeats, args.torque_limits)
     if not args.skip_arrival:
-        arrival(panda, models, args.starts, args.t_max, args.figures)
+        arrival(panda, models, args.starts, args.t_max, args.figures, args.torque_limits)
 
 
 if __name__ == "__main__":

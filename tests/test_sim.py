@@ -662,3 +662,91 @@ def test_panda_payload_with_observer(panda, pose_model):
     start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
     run = simulate_arm(model, panda, start, dt=2e-3, t_max=10.0, tol=1e-9, payload=1.0)
     assert run.final_distance <= 1e-3 and run.orientation_error[-1] < 0.01
+
+
+def test_limit_avoidance_is_zero_away_from_limits_and_points_inwards():
+    from stableds.sim.controller import limit_avoidance
+    limits = np.array([[-1.0, -2.0, 0.0], [1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(limit_avoidance(np.array([0.0, 0.0, 1.5]), limits,
+                                                  buffer=0.3), np.zeros(3))
+    a = limit_avoidance(np.array([0.9, -1.95, 3.0]), limits, buffer=0.3)
+    np.testing.assert_allclose(a, [-0.2, 0.25, -0.3])  # (b − d) inwards, b at the limit
+
+
+def test_limit_avoidance_moves_the_null_space_only():
+    """On a redundant arm the avoidance term leaves the task velocity unchanged and moves a
+    joint in its buffer away from the limit."""
+    from stableds.sim.controller import desired_joint_velocity
+    J = np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])
+    task = np.array([0.3, -0.1])
+    limits = np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    q = np.array([0.95, 0.0, 0.0])  # joint 0 in its upper buffer
+    gains = Gains(damping=0.0, limit_avoidance=5.0, posture=0.0)
+    plain = desired_joint_velocity(J, task, gains, q, None)
+    avoid = desired_joint_velocity(J, task, gains, q, None, limits)
+    np.testing.assert_allclose(J @ avoid, task, atol=1e-12)
+    assert avoid[0] < plain[0]
+    off = desired_joint_velocity(J, task, Gains(damping=0.0, limit_avoidance=0.0, posture=0.0),
+                                 q, None, limits)
+    np.testing.assert_allclose(off, plain)
+    with pytest.raises(ValueError, match="gains.limit_buffer"):
+        Gains(limit_buffer=0.0)
+
+
+def test_seeded_panda_ik_stays_on_the_seed_branch(panda):
+    """A pose reached from a configuration far from the ready pose: the seeded IK returns the
+    configuration next to the seed; the unseeded one (from the ready pose) another branch."""
+    q_far = np.array([0.7, -0.6, -2.1, -2.6, -2.5, 3.0, 1.0])
+    goal = panda.pose(q_far + 0.05)
+    q = panda.inverse_kinematics(goal, seed=q_far)
+    np.testing.assert_allclose(panda.pose(q)[:3], goal[:3], atol=1e-9)
+    from stableds.math import quaternion as quat
+    assert quat.angle(panda.pose(q)[3:], goal[3:]) < 1e-8
+    assert np.linalg.norm(q - (q_far + 0.05)) < 0.05
+    low, high = panda.joint_limits
+    assert np.all(q - low >= 0.05 - 1e-12) and np.all(high - q >= 0.05 - 1e-12)
+    assert np.linalg.norm(panda.inverse_kinematics(goal) - q_far) > 1.0
+    with pytest.raises(DataError, match="seed must hold 7 joint angles"):
+        panda.inverse_kinematics(goal, seed=np.zeros(3))
+
+
+def test_start_configuration_is_seeded_with_the_target(panda, arm3):
+    q_target = np.array([0.3, -0.2, 0.4, -2.0, -0.5, 1.9, 1.2])
+    target = panda.pose(q_target)
+    start = panda.pose(q_target + np.r_[0.3, 0.2, -0.3, 0.2, 0.3, -0.2, 0.3])
+    q0 = panda.start_configuration(start, target)
+    np.testing.assert_allclose(panda.pose(q0)[:3], start[:3], atol=1e-9)
+    seeded = panda.inverse_kinematics(start, seed=panda.inverse_kinematics(target))
+    np.testing.assert_array_equal(q0, seeded)
+    # the thesis arm: the elbow branch nearest the seed
+    up = arm3.inverse_kinematics([40.0, 10.0, 30.0])
+    down = ThesisArm(elbow="down").inverse_kinematics([40.0, 10.0, 30.0])
+    assert up[2] < 0 < down[2]
+    np.testing.assert_allclose(arm3.inverse_kinematics([40.0, 10.0, 30.0], seed=down), down)
+    np.testing.assert_allclose(arm3.inverse_kinematics([40.0, 10.0, 30.0], seed=up), up)
+
+
+def test_panda_torque_is_saturated_at_the_motor_limits(panda, pose_model, arm3, thesis_model):
+    """The step at which a hold starts asks −q̇_d/dt of the joints: joint 5 needs 21 N·m,
+    above the Panda's 12 N·m; the enforced run sends exactly the clipped torque there."""
+    model, demos = pose_model
+    start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
+    kw = {"dt": 1e-3, "t_max": 0.55, "perturbations": [Hold(0.5, 0.1)]}
+    free = simulate_arm(model, panda, start, torque_limits="ignore", **kw)
+    limited = simulate_arm(model, panda, start, **kw)
+    limit = np.array(panda.torque_limits)
+    assert limited.settings["torque_limits"] == "enforce"
+    assert free.saturated is None and free.saturated_steps == 0
+    assert np.abs(free.tau[:, 4]).max() > 12.0 + 5.0
+    assert np.all(np.abs(limited.tau) <= limit + 1e-12)
+    k = int(np.argmax(limited.saturated))
+    assert limited.saturated_steps >= 1 and limited.times[k] == pytest.approx(0.5)
+    np.testing.assert_allclose(limited.q[: k + 1], free.q[: k + 1], atol=1e-12)
+    np.testing.assert_allclose(limited.tau[k], np.clip(free.tau[k], -limit, limit), atol=1e-9)
+    assert limited.peak_torque <= 87.0
+    # the thesis arm has no published limits: nothing is saturated
+    assert ThesisArm.torque_limits is None
+    run3 = simulate_arm(thesis_model[0], arm3, thesis_model[1].starts[0], t_max=0.05)
+    assert run3.saturated is None
+    with pytest.raises(ValueError, match="torque_limits"):
+        simulate_arm(model, panda, start, torque_limits="clip", **kw)

@@ -60,7 +60,9 @@ def test_the_table_stops_the_end_effector():
     assert off.converged and off.ee_measured[-1, 2] < -0.07  # without it the target is met
 
 
-def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold():
+@pytest.fixture(scope="module")
+def pose_model():
+    """PoseDS (LPV-DS K = 2 both parts) on make_pose_dataset(n_demos=4, n_samples=60)."""
     from stableds.data.pose import make_pose_dataset
     from stableds.ds.lpvds import LPVDS
     from stableds.ds.pose import PoseDS
@@ -69,6 +71,11 @@ def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold():
         warnings.simplefilter("ignore")
         model = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
                        orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(demos)
+    return model, demos
+
+
+def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold(pose_model):
+    model, demos = pose_model
     start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
     arm = MuJoCoPandaArm()
     run = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, tol=1e-3,
@@ -141,7 +148,7 @@ def test_thesis3d_mapping_and_reachable_starts(arms):
     assert len(starts) >= 5
     low, high = mj.joint_limits
     for point in starts:
-        q = mj.inverse_kinematics(point)
+        q = mj.start_configuration(point, mapped.attractor)  # simulate_arm's start IK
         np.testing.assert_allclose(mj.transform(q)[:3, 3], point, atol=1e-6)
         assert np.all(q - low >= 0.1) and np.all(high - q >= 0.1) and point[2] >= 0.1
     with pytest.raises(DataError, match="must be 3-D positions; got 2-D"):
@@ -168,3 +175,21 @@ def test_missing_mujoco_names_the_extra(monkeypatch):
     with pytest.raises(ImportError,
                        match=r'needs the package .mujoco.*pip install "stableds\[mujoco\]"'):
         MuJoCoPandaArm().mujoco_model()
+
+
+def test_pushed_pose_run_through_a_near_singularity_converges(pose_model):
+    """The CLI case of benchmarks/README.md ("MuJoCo Panda"): demo 2's start, a 30 N push
+    along y and a 0.5 s hold. The push drives the arm near a singularity (σ_min ≈ 0.01);
+    with the old largest damping λ = 0.01 the IK's joint speeds there (σ/(σ² + λ²) ≈ 50 rad
+    per m) flipped the wrist to a branch from which the target lay behind joint 6's and 7's
+    limits and the run stopped 16 cm short; with the default λ = 0.05 it converges."""
+    from stableds.sim import Gains
+    model, demos = pose_model
+    start = np.concatenate([demos.positions[1][0], demos.quaternions[1][0]])
+    perts = [Wrench(1.0, 0.2, [0.0, 30.0, 0.0]), Hold(2.0, 0.5)]
+    arm = MuJoCoPandaArm()
+    run = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, perturbations=perts)
+    assert run.converged and run.max_limit_violation < 0.02
+    stuck = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, perturbations=perts,
+                         gains=Gains(damping=0.01))
+    assert stuck.status is RolloutStatus.MAX_STEPS and stuck.final_distance > 0.1

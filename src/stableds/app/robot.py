@@ -341,7 +341,7 @@ def _integrator(name: str | None) -> str:
 # -- results -------------------------------------------------------------------------------------
 def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
     """One line on a run: status, duration, final distance (and orientation error), the peak
-    jerk of the end effector and the perturbations."""
+    jerk of the end effector, the perturbations and any torque saturation."""
     u = f" {unit}" if unit else ""
     parts = [f"run {index + 1}: {run.status.value} after {run.duration:.3f} s, final distance "
              f"{run.final_distance:.4g}{u} (tol {run.tol:g}{u})"]
@@ -356,6 +356,9 @@ def run_summary(run: ArmRun, index: int, *, unit: str = "") -> str:
         how = "tracking overshoot" if run.settings.get("joint_limits") == "enforce" \
             else "not enforced"
         parts.append(f"joint limits exceeded by up to {violation:.3f} rad ({how})")
+    if run.saturated_steps:
+        parts.append(f"torque saturated at {run.saturated_steps} of {len(run.times)} steps "
+                     f"(motor limits, peak |tau| {run.peak_torque:.4g} N m)")
     return "; ".join(parts)
 
 

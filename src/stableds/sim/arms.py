@@ -52,6 +52,9 @@ class Arm:
     supports_orientation: ClassVar[bool] = False
     #: Default stop distance of :func:`~stableds.sim.simulate_arm`, workspace units.
     default_tol: ClassVar[float] = 0.5
+    #: Largest motor torque per joint (N·m), or None for an arm without published limits;
+    #: :func:`~stableds.sim.simulate_arm` saturates the commanded torque at it.
+    torque_limits: ClassVar[tuple[float, ...] | None] = None
 
     length_unit: float
 
@@ -137,7 +140,8 @@ class Arm:
         return np.asarray(self.robot().gravload(np.asarray(q, dtype=float)), dtype=float)
 
     # -- inverse kinematics ------------------------------------------------------------------
-    def inverse_kinematics(self, target: Any, *, name: str = "target") -> np.ndarray:
+    def inverse_kinematics(self, target: Any, *, name: str = "target",
+                           seed: Any = None) -> np.ndarray:
         """Joint configuration (n,) that puts the end effector at ``target``.
 
         Parameters
@@ -147,6 +151,10 @@ class Arm:
             :attr:`supports_orientation`.
         name : str
             How errors call the point (e.g. ``"start"``).
+        seed : array-like (n,), optional
+            A joint configuration the solution should stay close to: the IK then returns the
+            solution on the seed's branch (elbow, wrist) rather than the one nearest the
+            arm's :attr:`posture` (see :meth:`start_configuration`).
 
         Raises
         ------
@@ -155,6 +163,90 @@ class Arm:
             message names the point, the arm's reach and what to change.
         """
         raise NotImplementedError
+
+    def start_configuration(self, start: Any, target: Any) -> np.ndarray:
+        """The joint angles (n,) a run from ``start`` to ``target`` starts from.
+
+        A redundant arm reaches most poses in several configurations (elbow and wrist
+        branches); the motion from a start on another branch than the target's may have to
+        cross a joint limit, where the velocity IK's clamping loop holds it. So the target's
+        configuration is solved first (IK from the :attr:`posture`) and the start's IK is
+        seeded with it (:meth:`inverse_kinematics` with ``seed``): the start then lies on the
+        branch that reaches the target. This is the start IK of
+        :func:`~stableds.sim.simulate_arm` and :func:`~stableds.sim.reachable_starts`.
+
+        Raises
+        ------
+        DataError
+            Start or target not reachable (the message names which).
+        """
+        q_target = self.inverse_kinematics(target, name="target")
+        return self.inverse_kinematics(start, name="start", seed=q_target)
+
+    def reach_from(self, q: np.ndarray, goal: np.ndarray, *, damping: float = 0.01,
+                   threshold: float = 0.05, max_iter: int = 100, tol: float = 1e-10,
+                   limits: np.ndarray | None = None, max_step: float | None = None
+                   ) -> tuple[np.ndarray, float]:
+        """Newton steps q ← q + J⁺_λ e of the differential IK from ``q`` towards ``goal``.
+
+        e is the task error in SI units: the position error, and for a pose (7,) the
+        rotation vector of q_goal ⊗ q⁻¹. The iterates move continuously from ``q``, so the
+        result lies on the branch of ``q`` (what a seeded IK and a Push need).
+
+        Parameters
+        ----------
+        q : ndarray (n,)
+            Initial joint angles (rad).
+        goal : ndarray (3,) or (7,)
+            Position (workspace units) or pose (position, unit quaternion w, x, y, z).
+        damping, threshold : float
+            Damped least squares (:func:`~stableds.sim.controller.damped_pseudoinverse`).
+        max_iter : int
+        tol : float
+            Stop when ‖e‖ < tol.
+        limits : ndarray (2, n), optional
+            Keep the iterates inside [low, high] (clipped after each step); while the steps
+            are shortened by ``max_step`` (on the way to the goal, not at it) the null space
+            of J also moves joints out of the buffer next to their limits
+            (:func:`~stableds.sim.controller.limit_avoidance`, a share
+            ``LIMIT_AVOIDANCE_STEP`` of it per step).
+        max_step : float, optional
+            Largest ‖e‖ (m or rad) used in one step: the iterates then follow the straight
+            task-space path to the goal instead of jumping.
+
+        Returns
+        -------
+        q : ndarray (n,)
+        residual : float
+            ‖e‖ at ``q``; below ``tol`` when the goal was reached.
+        """
+        from .controller import damped_pseudoinverse, limit_avoidance, nullspace_projector
+        q = np.array(q, dtype=float)
+        pose = goal.shape == (7,)
+        rows = slice(0, 6 if pose else 3)
+        err = np.inf
+        for _ in range(max_iter):
+            T = self.transform(q)
+            e = goal[:3] * self.length_unit - T[:3, 3]
+            if pose:
+                r = quaternion.multiply(goal[3:], quaternion.conjugate(
+                    quaternion.from_matrix(T[:3, :3])))
+                e = np.concatenate([e, quaternion.rotation_vector(r if r[0] >= 0 else -r)])
+            err = float(np.linalg.norm(e))
+            if err < tol:
+                break
+            if max_step is not None and err > max_step:
+                e = e * (max_step / err)
+            J = self.jacobian(q)[rows]
+            step = damped_pseudoinverse(J, damping, threshold) @ e
+            if limits is not None:
+                if max_step is not None and err > max_step:  # on the way, not at the goal
+                    step = step + LIMIT_AVOIDANCE_STEP * nullspace_projector(J) \
+                        @ limit_avoidance(q, limits)
+                q = np.clip(q + step, limits[0], limits[1])
+            else:
+                q = q + step
+        return q, err
 
     def describe_reach(self) -> str:
         """One sentence on the reachable workspace, for error messages."""
@@ -289,7 +381,10 @@ class ThesisArm(Arm):
         return (f"the thesis arm reaches points within {r:.2f} of the shoulder at the origin "
                 "(links 45 + 45, sideways offset 5) and at least 5 from the vertical base axis")
 
-    def inverse_kinematics(self, target: Any, *, name: str = "target") -> np.ndarray:
+    def inverse_kinematics(self, target: Any, *, name: str = "target",
+                           seed: Any = None) -> np.ndarray:
+        """Closed-form IK (:func:`thesis_arm_ik`) on the :attr:`elbow` branch; with ``seed``,
+        on the elbow branch nearest the seed (see :meth:`Arm.inverse_kinematics`)."""
         point = as_float_array(target, name, ndim=1)
         if point.shape != (3,):
             raise DataError(
@@ -306,8 +401,21 @@ class ThesisArm(Arm):
                 f"{where} is {np.linalg.norm(point):.3f} from the shoulder; "
                 f"{self.describe_reach()}. Move the point closer, or rescale the data "
                 "(e.g. to centimetres) so that it fits the workspace.")
-        return thesis_arm_ik(point, offset=5.0, upper=45.0, fore=THESIS_TOOL_A,
-                             elbow=self.elbow)
+        if seed is None:
+            return thesis_arm_ik(point, offset=5.0, upper=45.0, fore=THESIS_TOOL_A,
+                                 elbow=self.elbow)
+        seed = _check_seed(seed, 3)
+        branches = [thesis_arm_ik(point, offset=5.0, upper=45.0, fore=THESIS_TOOL_A,
+                                  elbow=elbow) for elbow in (self.elbow, "down" if
+                                                             self.elbow == "up" else "up")]
+        return min(branches, key=lambda q: float(np.linalg.norm(q - seed)))
+
+
+def _check_seed(seed: Any, n: int) -> np.ndarray:
+    out = as_float_array(seed, "seed", ndim=1)
+    if out.shape != (n,):
+        raise DataError(f"seed must hold {n} joint angles in rad; got shape {out.shape}.")
+    return out
 
 
 def _cylinder_inertia(mass: float, radius: float, length: float, *, axis: int) -> list[float]:
@@ -345,11 +453,23 @@ def _with_payload(robot: Any, payload: float) -> Any:
 # ---------------------------------------------------------------------------------------------
 # The 7-joint arm
 # ---------------------------------------------------------------------------------------------
+#: Share of the joint-limit avoidance direction :meth:`Arm.reach_from` adds per step.
+LIMIT_AVOIDANCE_STEP = 0.2
+#: A seeded Panda IK keeps joints this far (rad) inside their limits.
+SEED_LIMIT_MARGIN = 0.05
+#: Largest task error (m or rad) a seeded Panda IK corrects in one Newton step.
+SEED_STEP = 0.05
+#: Newton steps a seeded Panda IK takes before it gives up (and the unseeded IK is used).
+SEED_ITERATIONS = 400
+
+
 class PandaArm(Arm):
     """Franka Emika Panda (7 revolute joints), roboticstoolbox's ``models.DH.Panda``.
 
     Kinematic (modified DH) and inertial parameters are the published ones shipped with
     roboticstoolbox-python; the tool frame is the hand's (0.103 m past the flange, turned −45°).
+    Motor torques are limited to Franka's published 87 N·m (joints 1–4) and 12 N·m (joints
+    5–7), :attr:`torque_limits`.
     Workspace unit: metres. Reach: about 0.855 m from the shoulder at (0, 0, 0.333) to the
     flange, plus the 0.103 m hand.
 
@@ -362,6 +482,8 @@ class PandaArm(Arm):
     name = "panda"
     supports_orientation = True
     default_tol = 0.005
+    #: Franka Emika's published joint torque limits (N·m), joints 1–7.
+    torque_limits = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
     length_unit = 1.0
     shoulder = np.array([0.0, 0.0, 0.333])
     reach = 0.855 + 0.103
@@ -392,7 +514,17 @@ class PandaArm(Arm):
         return (f"the Panda reaches about {self.reach:.3f} m from its shoulder at "
                 f"({x:g}, {y:g}, {z:g}) m, within its joint limits")
 
-    def inverse_kinematics(self, target: Any, *, name: str = "target") -> np.ndarray:
+    def inverse_kinematics(self, target: Any, *, name: str = "target",
+                           seed: Any = None) -> np.ndarray:
+        """IK of a position (orientation free) or a pose, inside the joint limits.
+
+        Without ``seed``: roboticstoolbox's Levenberg–Marquardt ``ikine_LM`` from the
+        :attr:`posture`. With ``seed``: Newton steps of the differential IK from the seed
+        (:meth:`Arm.reach_from`, at most ``SEED_STEP`` m or rad of task error per step, so
+        the iterates follow the straight path from the seed's pose), joints kept
+        :data:`SEED_LIMIT_MARGIN` rad inside their limits and pushed out of the buffer
+        next to them through the null space; when that does not converge, the unseeded IK.
+        """
         point = as_float_array(target, name, ndim=1)
         if point.shape not in ((3,), (7,)):
             raise DataError(
@@ -404,11 +536,22 @@ class PandaArm(Arm):
             raise DataError(
                 f"{where} is {distance:.3f} m from the shoulder; {self.describe_reach()}. "
                 "Move it closer.")
+        if point.shape == (7,):
+            point = np.concatenate([point[:3], _unit_quaternion(point[3:], name)])
+        if seed is not None:
+            margin = np.array([[SEED_LIMIT_MARGIN], [-SEED_LIMIT_MARGIN]])
+            q, residual = self.reach_from(np.clip(_check_seed(seed, 7), *(self.joint_limits
+                                                                          + margin)),
+                                          point, limits=self.joint_limits + margin,
+                                          max_step=SEED_STEP, max_iter=SEED_ITERATIONS,
+                                          damping=1e-3, tol=1e-10)
+            if residual < 1e-10:
+                return q
         T = np.eye(4)
         T[:3, 3] = point[:3]
         mask = None
         if point.shape == (7,):
-            T[:3, :3] = quaternion.to_matrix(_unit_quaternion(point[3:], name))
+            T[:3, :3] = quaternion.to_matrix(point[3:])
         else:
             T[:3, :3] = self.transform(self.posture)[:3, :3]
             mask = [1, 1, 1, 0, 0, 0]

@@ -7,7 +7,23 @@ on Stable-Estimator for Dynamical Systems" (Politecnico di Milano; "the thesis" 
     τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m).
 
 The desired joint motion comes from a desired task velocity ẋ_d through damped least squares,
-q̇_d = J⁺_λ ẋ_d + N (k_n (q_posture − q)), with N the projector onto the null space of J.
+q̇_d = J⁺_λ ẋ_d + N (k_n (q_posture − q) + k_l a(q)), with N the projector onto the null space
+of J and a(q) the joint-limit avoidance of :func:`limit_avoidance`.
+
+Joint limits
+------------
+The clamping loop (:func:`clamp_joint_velocity`) only stops a joint at its limit; on the
+7-joint Panda driven in 6-D a held joint leaves six joints for six task directions, often
+near a singularity, and the arm can stall there (a deadlock: the DS keeps asking for a
+motion the free joints cannot produce). The redundant arm therefore uses its null space to
+keep joints away from their limits before they reach them: inside a buffer of width b next
+to a limit the joint is pushed back with a(q)_i = (b − d_i) (d_i its distance to the
+limit), the negative gradient of the penalty ½ Σ_i (b − d_i)₊², which is zero away from
+the limits. This is the gradient projection method of Liégeois, "Automatic supervisory
+control of the configuration and behavior of multibody mechanisms" (IEEE Trans. SMC, 1977),
+with the penalty restricted to a buffer as in the joint-limit activation of Chan & Dubey, "A
+weighted least-norm solution based scheme for avoiding joint limits for redundant joint
+manipulators" (IEEE Trans. Robotics and Automation, 1995).
 
 Disturbance observer
 --------------------
@@ -44,7 +60,8 @@ import numpy as np
 from .._validation import as_float_array, check_positive_float
 
 __all__ = ["Gains", "computed_torque", "damped_pseudoinverse", "nullspace_projector",
-           "desired_joint_velocity", "clamp_joint_velocity", "observe_disturbance"]
+           "desired_joint_velocity", "clamp_joint_velocity", "limit_avoidance",
+           "observe_disturbance"]
 
 #: Joints are held this far (rad) inside their limits by :func:`clamp_joint_velocity`.
 LIMIT_MARGIN = 0.01
@@ -60,7 +77,7 @@ class Gains:
         Proportional gain K_p (1/s²), one value or one per joint.
     kd : float or array-like (n,), default 40
         Derivative gain K_d (1/s); 2√K_p gives critical damping of the error dynamics.
-    damping : float, default 0.01
+    damping : float, default 0.05
         Largest damping λ of the least-squares IK, reached at a singularity (in the units of
         the Jacobian's singular values: m, or rad for rotation rows).
     singular_threshold : float, default 0.05
@@ -72,15 +89,22 @@ class Gains:
         (the thesis' plain PD computed torque).
     observer_limit : float, default 30.0
         Largest disturbance torque (N·m per joint) the observer compensates (anti-windup clamp).
+    limit_avoidance : float, default 5.0
+        Gain k_l (1/s) of the null-space joint-limit avoidance (module docstring); only used
+        for redundant arms with enforced joint limits; 0 switches it off.
+    limit_buffer : float, default 0.3
+        Width b (rad) of the buffer next to each joint limit in which the avoidance acts.
     """
 
     kp: Any = 400.0
     kd: Any = 40.0
-    damping: float = 0.01
+    damping: float = 0.05
     singular_threshold: float = 0.05
     posture: float = 2.0
     observer: float = 2.0
     observer_limit: float = 30.0
+    limit_avoidance: float = 5.0
+    limit_buffer: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd"):
@@ -95,6 +119,8 @@ class Gains:
         check_positive_float(self.posture, "gains.posture", allow_zero=True)
         check_positive_float(self.observer, "gains.observer", allow_zero=True)
         check_positive_float(self.observer_limit, "gains.observer_limit")
+        check_positive_float(self.limit_avoidance, "gains.limit_avoidance", allow_zero=True)
+        check_positive_float(self.limit_buffer, "gains.limit_buffer")
 
     def for_joints(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """K_p and K_d as (n,) vectors.
@@ -209,22 +235,53 @@ def nullspace_projector(J: np.ndarray, *, rank_tol: float = 1e-9) -> np.ndarray:
     return V2 @ V2.T
 
 
-def desired_joint_velocity(J: np.ndarray, task_velocity: np.ndarray, gains: Gains,
-                           q: np.ndarray | None = None, posture: np.ndarray | None = None
-                           ) -> np.ndarray:
-    """q̇_d = J⁺_λ ẋ_d + N k_n (q_posture − q), shape (n,).
+def limit_avoidance(q: np.ndarray, limits: np.ndarray, *, buffer: float = 0.3
+                    ) -> np.ndarray:
+    """Joint-limit avoidance direction a(q) (n,) in rad (module docstring, "Joint limits").
 
-    The posture term is added only when ``posture`` is given and J has more columns than
-    rows (a redundant arm); N projects it so that it does not move the task.
+    a_i = (b − (q_i − low_i))₊ − (b − (high_i − q_i))₊: zero while joint i is at least
+    ``buffer`` b from both limits, growing linearly to b at a limit, pointing inwards. It is
+    −∇ of ½ Σ_i (b − d_i)₊², d_i the distance to the nearer limit.
+
+    Parameters
+    ----------
+    q : ndarray (n,)
+        Joint angles (rad).
+    limits : ndarray (2, n)
+        Lower and upper limits (rad).
+    buffer : float
+        Width b (rad) of the zone next to each limit where the avoidance acts.
+    """
+    low, high = limits
+    return np.maximum(0.0, buffer - (q - low)) - np.maximum(0.0, buffer - (high - q))
+
+
+def desired_joint_velocity(J: np.ndarray, task_velocity: np.ndarray, gains: Gains,
+                           q: np.ndarray | None = None, posture: np.ndarray | None = None,
+                           limits: np.ndarray | None = None) -> np.ndarray:
+    """q̇_d = J⁺_λ ẋ_d + N (k_n (q_posture − q) + k_l a(q)), shape (n,).
+
+    The null-space terms are added only when J has more columns than rows (a redundant
+    arm) and ``q`` is given: the posture term when ``posture`` is, the joint-limit avoidance
+    a(q) of :func:`limit_avoidance` (gain ``gains.limit_avoidance``, buffer
+    ``gains.limit_buffer``) when ``limits`` (2, n) are. N projects them so that they do not
+    move the task.
     """
     U, s, Vt = _svd(J)
     qdot = _dls_from_svd(U, s, Vt, gains.damping, gains.singular_threshold) @ task_velocity
     m, n = J.shape
-    if posture is not None and q is not None and n > m and gains.posture > 0:
+    if q is None or n <= m:
+        return qdot
+    z = np.zeros(n)
+    if posture is not None and gains.posture > 0:
+        z = z + gains.posture * (posture - q)
+    if limits is not None and gains.limit_avoidance > 0:
+        z = z + gains.limit_avoidance * limit_avoidance(q, limits, buffer=gains.limit_buffer)
+    if z.any():
         tol = 1e-9 * max(1.0, s[0])
         rank = int(np.sum(s > tol))
         V2 = Vt[rank:].T
-        qdot = qdot + V2 @ (V2.T @ (gains.posture * (posture - q)))
+        qdot = qdot + V2 @ (V2.T @ z)
     return qdot
 
 

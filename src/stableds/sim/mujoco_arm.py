@@ -167,9 +167,9 @@ def reachable_starts(arm: PandaArm, demos: Demonstrations, n_starts: int, *,
 
     Candidates are the points at each fraction of each demo's length (all demos at the first
     fraction, then the next); a candidate is kept when it is at least ``min_height`` m above
-    the table top (z = 0) and ``arm.inverse_kinematics`` (the configuration
-    :func:`~stableds.sim.simulate_arm` starts from) reaches it with every joint at least
-    ``limit_margin`` rad inside its limits.
+    the table top (z = 0) and ``arm.start_configuration(point, demos.attractor)`` (the
+    configuration :func:`~stableds.sim.simulate_arm` starts from: the IK seeded with the
+    target's) reaches it with every joint at least ``limit_margin`` rad inside its limits.
 
     Parameters
     ----------
@@ -195,7 +195,7 @@ def reachable_starts(arm: PandaArm, demos: Demonstrations, n_starts: int, *,
             if len(out) >= n_starts or point[2] < min_height:
                 continue
             try:
-                q = arm.inverse_kinematics(point)
+                q = arm.start_configuration(point, demos.attractor)
             except DataError:
                 continue
             if np.all(q - low >= limit_margin) and np.all(high - q >= limit_margin):

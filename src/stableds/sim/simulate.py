@@ -18,7 +18,10 @@ One control period (``dt``, 1 kHz by default) does, as in the Simulink model of 
    loop); q_d is integrated, q̈_d is the backward difference of q̇_d.
 2. **Controller** (the inner loop, thesis eqs. 22–23) with a disturbance observer:
    τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m) − d̂, where d̂ estimates what the
-   model does not explain (an unmodelled payload), see :mod:`stableds.sim.controller`.
+   model does not explain (an unmodelled payload), see :mod:`stableds.sim.controller`. With
+   ``torque_limits="enforce"`` (default) τ is saturated per joint at the arm's motor limits
+   (:attr:`Arm.torque_limits`, the Panda's 87/12 N·m) before it reaches the plant; the
+   observer sees the saturated torque, so saturation is not taken for a disturbance.
 3. **Robot dynamics** from roboticstoolbox: q̈ = M_p⁻¹(τ + Jᵀ F_ext − C_p q̇ − g_p), integrated
    with semi-implicit Euler or RK4 (torque held over the step; the RK4 is the tableau stepper
    of :func:`stableds.rollout.explicit_rk_stages`). The plant is the controller's model unless
@@ -82,7 +85,6 @@ from .controller import (
     Gains,
     clamp_joint_velocity,
     computed_torque,
-    damped_pseudoinverse,
     desired_joint_velocity,
     observe_disturbance,
 )
@@ -93,6 +95,7 @@ __all__ = ["ArmRun", "JointTrackingRun", "simulate_arm", "simulate_many",
 REFERENCES = ("measured", "desired")
 INTEGRATORS = ("semi-implicit", "rk4")
 JOINT_LIMITS = ("enforce", "ignore")
+TORQUE_LIMITS = ("enforce", "ignore")
 #: Joint speeds above this (rad/s) are taken as a numerically diverged simulation.
 DIVERGED_SPEED = 1e4
 
@@ -115,7 +118,12 @@ class ArmRun:
     q_desired, qd_desired : ndarray (T, n)
         Desired joint angles and velocities from the DS through IK.
     tau : ndarray (T, n)
-        Commanded joint torques (N·m), the observer's compensation included.
+        Joint torques sent to the plant (N·m), the observer's compensation included, after
+        saturation at the arm's torque limits (see :attr:`saturated`).
+    saturated : ndarray (T,) of bool or None
+        Whether the computed torque exceeded a joint's limit at that step (and was
+        saturated); None when the run had no torque limits (``torque_limits="ignore"`` or an
+        arm without them).
     ee_measured, ee_desired : ndarray (T, 3)
         Measured and desired end-effector positions (workspace units).
     target : ndarray (3,)
@@ -136,7 +144,8 @@ class ArmRun:
     perturbations : tuple of Push, Force, Hold, MovingTarget, Wrench
     dt : float
     settings : dict
-        reference, integrator, payload, gains, joint_limits and the arm's length_unit.
+        reference, integrator, payload, gains, joint_limits, torque_limits and the arm's
+        length_unit.
     disturbance : ndarray (T, n) or None
         The disturbance observer's estimate d̂ (N·m) used at each step (zeros with
         ``Gains(observer=0)``).
@@ -165,6 +174,17 @@ class ArmRun:
     perturbations: tuple = ()
     settings: dict = field(default_factory=dict)
     disturbance: np.ndarray | None = None
+    saturated: np.ndarray | None = None
+
+    @property
+    def saturated_steps(self) -> int:
+        """Number of control steps at which the torque was saturated (0 without limits)."""
+        return 0 if self.saturated is None else int(self.saturated.sum())
+
+    @property
+    def peak_torque(self) -> float:
+        """Largest |τ| (N·m) sent to the plant over joints and steps."""
+        return float(np.abs(self.tau).max())
 
     @property
     def converged(self) -> bool:
@@ -325,6 +345,7 @@ class _Recorder:
         for name in ("ee_measured", "ee_desired"):
             self.arrays[name] = np.empty((size, 3))
         self.arrays["distance"] = np.empty(size)
+        self.arrays["saturated"] = np.zeros(size, dtype=bool)
         if pose:
             self.arrays["quat_measured"] = np.empty((size, 4))
             self.arrays["quat_desired"] = np.empty((size, 4))
@@ -354,31 +375,19 @@ def _ee_state(arm: Arm, q: np.ndarray, pose: bool, q_ref: np.ndarray | None
     return pos, qt
 
 
-def _reach(arm: Arm, q: np.ndarray, goal: np.ndarray, pose: bool, gains: Gains, what: str,
-           *, max_iter: int = 100, tol: float = 1e-10) -> np.ndarray:
-    """Joint angles near ``q`` whose end effector is at ``goal`` (3,) or (7,): Newton steps
-    q ← q + J⁺_λ e of the differential IK, e the task error in SI units (the position error,
-    and the rotation vector of q_goal ⊗ q⁻¹ for a pose).
+def _reach(arm: Arm, q: np.ndarray, goal: np.ndarray, gains: Gains, what: str) -> np.ndarray:
+    """Joint angles near ``q`` whose end effector is at ``goal`` (3,) or (7,)
+    (:meth:`Arm.reach_from`, damping from ``gains``).
 
     Raises
     ------
     DataError
         The steps do not reach ``goal`` (out of the arm's reach or across a singularity).
     """
-    q = q.copy()
-    rows = slice(0, 6 if pose else 3)
-    err = np.inf
-    for _ in range(max_iter):
-        pos, qt = _ee_state(arm, q, pose, goal[3:] if pose else None)
-        e = (goal[:3] - pos) * arm.length_unit
-        if pose:
-            r = quat.multiply(goal[3:], quat.conjugate(qt))
-            e = np.concatenate([e, quat.rotation_vector(r if r[0] >= 0 else -r)])
-        err = float(np.linalg.norm(e))
-        if err < tol:
-            return q
-        J = arm.jacobian(q)[rows]
-        q = q + damped_pseudoinverse(J, gains.damping, gains.singular_threshold) @ e
+    q_new, err = arm.reach_from(q, goal, damping=gains.damping,
+                                threshold=gains.singular_threshold)
+    if err < 1e-10:
+        return q_new
     raise DataError(
         f"{what} moves the end effector where the arm cannot follow (IK residual {err:.2e}); "
         f"{arm.describe_reach()}. Use a smaller offset.")
@@ -397,7 +406,8 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
                  tol: float | None = None, angle_tol: float = 0.02,
                  gains: Gains | None = None, perturbations: Sequence[Any] = (),
                  reference: str = "measured", integrator: str = "semi-implicit",
-                 payload: float = 0.0, joint_limits: str = "enforce") -> ArmRun:
+                 payload: float = 0.0, joint_limits: str = "enforce",
+                 torque_limits: str = "enforce") -> ArmRun:
     """Drive ``arm`` from ``start`` with the DS ``model`` until it reaches the model's target.
 
     Parameters
@@ -438,6 +448,11 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
         joints take over the task (:func:`~stableds.sim.controller.clamp_joint_velocity`); the
         measured joints may still overshoot by the tracking error, reported by
         :attr:`ArmRun.max_limit_violation`. ``"ignore"``: limits are only reported.
+    torque_limits : {"enforce", "ignore"}
+        ``"enforce"``: the commanded torque is saturated per joint at the arm's motor limits
+        (:attr:`Arm.torque_limits`; the Panda's 87 N·m on joints 1–4, 12 N·m on 5–7; the
+        thesis arm has none); :attr:`ArmRun.saturated` marks the steps.
+        ``"ignore"``: the computed torque is applied as it is.
 
     Returns
     -------
@@ -457,7 +472,7 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
         roboticstoolbox-python is missing (``pip install "stableds[robot]"``).
     """
     cfg = _settings(arm, dt, t_max, tol, angle_tol, gains, reference, integrator, payload,
-                    joint_limits)
+                    joint_limits, torque_limits)
     start_arr = as_float_array(start, "start", ndim=1)
     pose = start_arr.shape == (7,)
     if pose and not arm.supports_orientation:
@@ -467,8 +482,7 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
     if start_arr.shape not in ((3,), (7,)):
         raise DataError(f"start must be a position (3,) or a pose (7,); got {start_arr.shape}.")
     target = _model_target(model, start_arr.shape[0])
-    arm.inverse_kinematics(target, name="target")
-    q0 = arm.inverse_kinematics(start_arr, name="start")
+    q0 = arm.start_configuration(start_arr, target)
     f = _velocity_function(model)
     perts = check_arm_perturbations(perturbations, n_task=6 if pose else 3, arm=arm,
                                     target=target)
@@ -557,11 +571,12 @@ class _Settings:
     integrator: str
     payload: float
     joint_limits: str
+    torque_limits: str
 
 
 def _settings(arm: Arm, dt: Any, t_max: Any, tol: Any, angle_tol: Any,
               gains: Gains | None, reference: str, integrator: str, payload: Any,
-              joint_limits: str = "enforce") -> _Settings:
+              joint_limits: str = "enforce", torque_limits: str = "enforce") -> _Settings:
     dt = check_positive_float(dt, "dt")
     t_max = check_positive_float(t_max, "t_max")
     if t_max < dt:
@@ -577,7 +592,8 @@ def _settings(arm: Arm, dt: Any, t_max: Any, tol: Any, angle_tol: Any,
         gains=gains, reference=check_option(reference, "reference", REFERENCES),
         integrator=check_option(integrator, "integrator", INTEGRATORS),
         payload=check_positive_float(payload, "payload", allow_zero=True),
-        joint_limits=check_option(joint_limits, "joint_limits", JOINT_LIMITS))
+        joint_limits=check_option(joint_limits, "joint_limits", JOINT_LIMITS),
+        torque_limits=check_option(torque_limits, "torque_limits", TORQUE_LIMITS))
 
 
 class _ClosedLoop:
@@ -603,6 +619,8 @@ class _ClosedLoop:
         self.posture = arm.posture
         self.plant = _Plant(arm, cfg.payload, cfg.integrator, cfg.dt)
         self.limits = arm.joint_limits if cfg.joint_limits == "enforce" else None
+        self.tau_max = (None if cfg.torque_limits == "ignore" or arm.torque_limits is None
+                        else np.asarray(arm.torque_limits, dtype=float))
 
     @property
     def target_pos(self) -> np.ndarray:
@@ -636,7 +654,8 @@ class _ClosedLoop:
             task = np.zeros_like(task)
         task[:3] *= self.unit
         J = self.arm.jacobian(q_d)[self.rows]
-        qd_d = desired_joint_velocity(J, task, self.cfg.gains, q_d, self.posture)
+        qd_d = desired_joint_velocity(J, task, self.cfg.gains, q_d, self.posture,
+                                      self.limits)
         if self.limits is not None:
             qd_d = clamp_joint_velocity(J, task, self.cfg.gains, q_d, qd_d, self.limits,
                                         self.cfg.dt)
@@ -646,7 +665,7 @@ class _ClosedLoop:
         """Joint angles that put the end effector at retract(x(q), offset): a Push."""
         x, _, _ = self.state(q)
         goal = self.space.retract(x[None, :], push.offset[None, :], 1.0)[0]
-        return _reach(self.arm, q, goal, self.pose, self.cfg.gains,
+        return _reach(self.arm, q, goal, self.cfg.gains,
                       f"the Push at t = {push.time:g} s by {np.round(push.offset, 6).tolist()}")
 
     def run(self, q0: np.ndarray) -> ArmRun:
@@ -674,13 +693,15 @@ class _ClosedLoop:
             pos_m, quat_m = _ee_state(arm, q, self.pose, self.target_quat)
             M, h = arm.dynamics(q, qd)
             tau = computed_torque(M, h, q, qd, q_d, qd_d, qdd_d, self.kp, self.kd) - d_hat
-            dist = float(np.linalg.norm(pos_m - self.target_pos))
             extra = {}
+            if self.tau_max is not None:
+                extra["saturated"] = bool(np.any(np.abs(tau) > self.tau_max))
+                tau = np.clip(tau, -self.tau_max, self.tau_max)
+            dist = float(np.linalg.norm(pos_m - self.target_pos))
             reached = dist < cfg.tol
             if self.pose:
                 err = _angle(quat_m, self.target_quat)
-                extra = {"quat_measured": quat_m, "quat_desired": quat_d,
-                         "orientation_error": err}
+                extra.update(quat_measured=quat_m, quat_desired=quat_d, orientation_error=err)
                 reached = reached and err < cfg.angle_tol
             rec.add(q=q, qd=qd, q_desired=q_d, qd_desired=qd_d, tau=tau, ee_measured=pos_m,
                     ee_desired=pos_d, distance=dist, disturbance=d_hat, **extra)
@@ -708,6 +729,8 @@ class _ClosedLoop:
 
     def _result(self, rec: _Recorder, status: RolloutStatus) -> ArmRun:
         data = rec.result(self.cfg.dt)
+        if self.tau_max is None:
+            data["saturated"] = None
         cfg = self.cfg
         return ArmRun(
             arm=self.arm.name, status=status, target=self.target_pos.copy(), tol=cfg.tol,
@@ -719,7 +742,8 @@ class _ClosedLoop:
             settings={"reference": cfg.reference, "integrator": cfg.integrator,
                       "length_unit": self.arm.length_unit,
                       "payload": cfg.payload, "gains": cfg.gains,
-                      "joint_limits": cfg.joint_limits},
+                      "joint_limits": cfg.joint_limits,
+                      "torque_limits": cfg.torque_limits},
             **data)
 
 
