@@ -8,7 +8,15 @@ on Stable-Estimator for Dynamical Systems" (Politecnico di Milano; "the thesis" 
 
 The desired joint motion comes from a desired task velocity ẋ_d through damped least squares,
 q̇_d = J⁺_λ ẋ_d + N (k_n (q_posture − q) + k_l a(q)), with N the projector onto the null space
-of J and a(q) the joint-limit avoidance of :func:`limit_avoidance`.
+of J and a(q) the joint-limit avoidance of :func:`limit_avoidance`. The damping λ grows from 0
+to ``Gains.damping`` as the smallest singular value σ of J falls below
+``Gains.singular_threshold`` ε, λ² = λ_max²(1 − (σ/ε)²) (Nakamura & Hanafusa, "Inverse
+kinematic solutions with singularity robustness for robot manipulator control", ASME J. Dyn.
+Syst. Meas. Control 1986; the schedule of Chiaverini, "Singularity-robust task-priority
+redundancy resolution for real-time kinematic control of robot manipulators", IEEE Trans.
+Robotics and Automation 1997). Near a singularity J⁺_λ maps a task velocity to joint
+velocities of at most 1/(2λ) per unit, so λ bounds how fast a push can swing the arm through
+a singular configuration (and onto another elbow or wrist branch).
 
 Joint limits
 ------------

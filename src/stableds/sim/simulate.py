@@ -12,10 +12,13 @@ One control period (``dt``, 1 kHz by default) does, as in the Simulink model of 
    at every step from the measured one, q_d = q_m, so ẋ_d = f(FK(q_m)) and after any
    disturbance the DS re-plans from where the arm is. With ``reference="desired"`` the DS
    runs open-loop on its own integrated desired state x_d = FK(q_d) and the arm is pulled back
-   onto that pre-planned path. Damped least squares maps ẋ_d to q̇_d = J⁺_λ(q_d) ẋ_d (+ a
-   null-space posture term on a redundant arm); with ``joint_limits="enforce"`` a joint whose
-   next step would leave its range is held and the task re-solved with the others (clamping
-   loop); q_d is integrated, q̈_d is the backward difference of q̇_d.
+   onto that pre-planned path. Damped least squares maps ẋ_d to q̇_d = J⁺_λ(q_d) ẋ_d (+
+   null-space posture and joint-limit avoidance terms on a redundant arm, see
+   :mod:`stableds.sim.controller`); with ``joint_limits="enforce"`` a joint whose next step
+   would leave its range is held and the task re-solved with the others (clamping loop); q_d
+   is integrated, q̈_d is the backward difference of q̇_d. The run starts at rest in
+   :meth:`Arm.start_configuration`: the start's IK seeded with the target's configuration,
+   so that start and target lie on the same branch of a redundant arm.
 2. **Controller** (the inner loop, thesis eqs. 22–23) with a disturbance observer:
    τ = M(q_m)(q̈_d − K_d ė − K_p e) + C(q_m, q̇_m)q̇_m + g(q_m) − d̂, where d̂ estimates what the
    model does not explain (an unmodelled payload), see :mod:`stableds.sim.controller`. With
@@ -419,7 +422,9 @@ def simulate_arm(model: Any, arm: Arm, start: Any, *, dt: float = 1e-3, t_max: f
     arm : Arm
         :class:`~stableds.sim.ThesisArm`, :class:`~stableds.sim.PandaArm`, ...
     start : array-like (3,) or (7,)
-        Start position (or pose) of the end effector; the arm starts at rest there.
+        Start position (or pose) of the end effector; the arm starts at rest there, in
+        ``arm.start_configuration(start, target)`` (the IK seeded with the target's
+        configuration).
     dt : float
         Control and integration step (s).
     t_max : float
@@ -690,7 +695,10 @@ class _ClosedLoop:
                 q_d = q.copy()
             qd_d, pos_d, quat_d = self.desired(q_d, t)
             qdd_d = np.zeros(n) if qd_d_prev is None else (qd_d - qd_d_prev) / cfg.dt
-            pos_m, quat_m = _ee_state(arm, q, self.pose, self.target_quat)
+            if cfg.reference == "measured":  # q_d is q: the DS read the measured state
+                pos_m, quat_m = pos_d, quat_d
+            else:
+                pos_m, quat_m = _ee_state(arm, q, self.pose, self.target_quat)
             M, h = arm.dynamics(q, qd)
             tau = computed_torque(M, h, q, qd, q_d, qd_d, qdd_d, self.kp, self.kd) - d_hat
             extra = {}
