@@ -150,7 +150,7 @@ def test_thesis3d_mapping_and_reachable_starts(arms):
     for point in starts:
         q = mj.start_configuration(point, mapped.attractor)  # simulate_arm's start IK
         np.testing.assert_allclose(mj.transform(q)[:3, 3], point, atol=1e-6)
-        assert np.all(q - low >= 0.1) and np.all(high - q >= 0.1) and point[2] >= 0.1
+        assert np.all(q - low >= 0.04) and np.all(high - q >= 0.04) and point[2] >= 0.1
     with pytest.raises(DataError, match="must be 3-D positions; got 2-D"):
         to_panda_workspace(load_builtin("sshape2d"))
 
@@ -193,3 +193,29 @@ def test_pushed_pose_run_through_a_near_singularity_converges(pose_model):
     stuck = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, perturbations=perts,
                          gains=Gains(damping=0.01))
     assert stuck.status is RolloutStatus.MAX_STEPS and stuck.final_distance > 0.1
+
+
+def test_pose6d_starts_are_reached_inside_the_limits(arms):
+    """simulate_arm's start IK (seeded with the target's configuration) reaches all ten
+    pose6d starts of the benchmark exactly and inside the limits. Among them demo 5's start,
+    which the unseeded IK (from the ready pose) puts on another branch (joint 1 ≈ 1.56 rad
+    against 0.04 rad at the target), from which the pushed run stopped 217 mm short."""
+    from stableds.data import load_builtin
+    from stableds.math import quaternion as quat
+    from stableds.sim import reachable_starts
+    mj, _ = arms
+    demos = load_builtin("pose6d")
+    starts = reachable_starts(mj, demos, 10)
+    assert len(starts) == 10
+    low, high = mj.joint_limits
+    for point in starts:
+        q = mj.start_configuration(point, demos.attractor)
+        np.testing.assert_allclose(mj.transform(q)[:3, 3], point[:3], atol=1e-9)
+        assert quat.angle(mj.pose(q)[3:], point[3:]) < 1e-8
+        assert np.all(q - low >= 0.04) and np.all(high - q >= 0.04)
+    demo5 = np.concatenate([demos.positions[4][0], demos.quaternions[4][0]])
+    assert np.any(np.all(np.isclose(starts, demo5), axis=1))
+    q_target = mj.inverse_kinematics(demos.attractor)
+    seeded = mj.start_configuration(demo5, demos.attractor)
+    unseeded = mj.inverse_kinematics(demo5)
+    assert abs(seeded[0] - q_target[0]) < 0.2 and abs(unseeded[0] - q_target[0]) > 1.0

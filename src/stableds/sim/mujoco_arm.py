@@ -162,7 +162,7 @@ def make_arm(name: str, **settings: Any) -> PandaArm | ThesisArm:
 
 def reachable_starts(arm: PandaArm, demos: Demonstrations, n_starts: int, *,
                      fractions: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4),
-                     min_height: float = 0.1, limit_margin: float = 0.1) -> np.ndarray:
+                     min_height: float = 0.1, limit_margin: float = 0.04) -> np.ndarray:
     """Up to ``n_starts`` start states on the demonstrations that the Panda reaches.
 
     Candidates are the points at each fraction of each demo's length (all demos at the first
@@ -180,6 +180,9 @@ def reachable_starts(arm: PandaArm, demos: Demonstrations, n_starts: int, *,
     n_starts : int
     fractions : sequence of float in [0, 1)
     min_height, limit_margin : float
+        Metres above the table; rad inside the joint limits. The seeded start IK keeps
+        joints 0.05 rad inside (``arms.SEED_LIMIT_MARGIN``), so the default 0.04 keeps every
+        start it reaches and drops those only the unseeded fallback reaches near a limit.
 
     Returns
     -------
