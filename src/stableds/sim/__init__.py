@@ -20,6 +20,7 @@ from .controller import (
     computed_torque,
     damped_pseudoinverse,
     desired_joint_velocity,
+    limit_avoidance,
     nullspace_projector,
     observe_disturbance,
 )
@@ -43,7 +44,7 @@ __all__ = [
     "ARM_NAMES", "Arm", "ThesisArm", "PandaArm", "MuJoCoPandaArm", "make_arm", "thesis_arm_ik",
     "reachable_starts", "to_panda_workspace",
     "Gains", "computed_torque", "damped_pseudoinverse", "desired_joint_velocity",
-    "nullspace_projector", "observe_disturbance",
+    "limit_avoidance", "nullspace_projector", "observe_disturbance",
     "ArmRun", "JointTrackingRun", "check_arm_perturbations", "simulate_arm",
     "simulate_many", "track_joint_trajectory",
 ]
