@@ -5,29 +5,37 @@ For every method and data set the model is fitted with its defaults (``random_st
 each demonstration is resampled at 1 mm of arc length and the angle between the field's
 directions at consecutive samples is measured (:func:`stableds.metrics.field_turn_along`).
 Samples within 2 mm of the target are left out (the field vanishes there and its direction
-is undefined). The check: no turn above 20 degrees. Prints, per method, the largest turn over
-each data set, the number of 1 mm steps turning > 20 degrees, and PASS/FAIL.
+is undefined). The demonstrations' own turn over the same 1 mm steps is measured too
+(:func:`stableds.metrics.path_turn`, row "demos"): where a drawn shape has a corner, a field
+that follows it must turn as much. The check: no 1 mm step of the field turns more than 20
+degrees where the demonstration itself stays at or below 20 degrees within 2 mm (steps at a
+corner of the demonstration are exempt). Prints, per method, the largest turn over each data
+set, the 1 mm steps turning > 20 degrees (all / outside the demos' corners), the learned
+temperatures τ of the scheduling weights, and PASS/FAIL.
 
 Data: five LASA shapes (the lead runs the full 30), builtin:thesis3d (centimetres: 1 mm is
 0.1 units) and the positions of builtin:pose6d (metres: 1 mm is 0.001).
 
 Run: python benchmarks/field_turn.py [--methods gmr,seds,...] [--shapes Angle,Sshape,...]
+     [--temperatures default,1,auto]
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 import warnings
 
 import numpy as np
 
 from stableds.data import load_builtin, load_lasa
 from stableds.methods import make_model
-from stableds.metrics import field_turn_along
+from stableds.metrics import field_turn_along, path_turn
 
 LIMIT_DEG = 20.0
 STEP_MM = 1.0
 EXCLUDE_MM = 2.0
+CORNER_MM = 2.0
 SHAPES = ("Angle", "CShape", "Sshape", "Snake", "Worm")
 METHODS = ("gmr", "seds", "lpvds-pqlf", "lpvds-damm-pqlf")
 
@@ -40,31 +48,66 @@ def _datasets(shapes: list[str]):
     yield "builtin:pose6d (position)", pose.position_demos(), 1e-3  # metres
 
 
+def _corner_mask(demo_turn: np.ndarray, n_steps: int) -> np.ndarray:
+    """Field step i (points i, i+1) lies at a corner when the demo turns > LIMIT_DEG at any
+    resampled point within CORNER_MM (demo angle j is the turn at point j + 1)."""
+    w = int(round(CORNER_MM / STEP_MM))
+    corner = np.zeros(n_steps, dtype=bool)
+    for i in np.flatnonzero(np.nan_to_num(demo_turn) > LIMIT_DEG):
+        corner[max(0, i + 1 - w - 1):i + 1 + w] = True
+    return corner
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--shapes", default=",".join(SHAPES))
+    parser.add_argument("--temperatures", default="default",
+                        help="comma list: 'default' (the method's), a number ≥ 1 or 'auto'")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    methods = args.methods.split(",")
     data = list(_datasets(args.shapes.split(",")))
-    print(f"largest turn of the field direction over a {STEP_MM:g} mm step along the demos "
-          f"[deg] (steps > {LIMIT_DEG:g} deg); within {EXCLUDE_MM:g} mm of the target left out")
-    print(f"{'method':<18}" + "".join(f"{name:>28}" for name, _, _ in data) + "   check")
-    for method in methods:
-        cells, worst = [], 0.0
-        for _, demos, mm in data:
-            model = make_model(method).fit(demos)
-            turns = np.concatenate([
-                field_turn_along(model, demo, step=STEP_MM * mm,
-                                 exclude_radius=EXCLUDE_MM * mm)[0]
-                for demo in demos.positions])
-            peak = float(np.nanmax(turns))
-            over = int(np.sum(turns > LIMIT_DEG))
-            worst = max(worst, peak)
-            cells.append(f"{peak:8.2f} ({over:4d} of {np.sum(np.isfinite(turns)):5d})")
-        print(f"{method:<18}" + "".join(f"{c:>28}" for c in cells)
-              + ("   PASS" if worst <= LIMIT_DEG else "   FAIL"))
+    print(f"largest turn over a {STEP_MM:g} mm step along the demos [deg] (steps > "
+          f"{LIMIT_DEG:g} deg: all / outside the demos' own corners); within {EXCLUDE_MM:g} mm "
+          "of the target left out")
+    print(f"{'row':<26}" + "".join(f"{name:>30}" for name, _, _ in data) + "   check")
+    demo_turns, cells, worst = [], [], 0.0
+    for _, demos, mm in data:
+        turns = [path_turn(p, step=STEP_MM * mm, target=demos.attractor,
+                           exclude_radius=EXCLUDE_MM * mm) for p in demos.positions]
+        demo_turns.append(turns)
+        t = np.concatenate(turns)
+        worst = max(worst, float(np.nanmax(t)))
+        cells.append(f"{np.nanmax(t):8.2f} ({int(np.sum(t > LIMIT_DEG)):4d} of "
+                     f"{int(np.sum(np.isfinite(t))):5d})")
+    print(f"{'demos':<26}" + "".join(f"{c:>30}" for c in cells)
+          + ("   ≤ 20" if worst <= LIMIT_DEG else "   corners > 20"))
+    for method in args.methods.split(","):
+        for setting in args.temperatures.split(","):
+            cells, taus, fails, t0 = [], [], 0, time.process_time()
+            for (_, demos, mm), dturns in zip(data, demo_turns, strict=True):
+                model = make_model(method)
+                if setting != "default":
+                    model.set_params(temperature=setting if setting == "auto"
+                                     else float(setting))
+                model.fit(demos)
+                taus.append(float(getattr(model, "temperature_", 1.0)))
+                turns, outside = [], []
+                for demo, dt in zip(demos.positions, dturns, strict=True):
+                    a = field_turn_along(model, demo, step=STEP_MM * mm,
+                                         exclude_radius=EXCLUDE_MM * mm)[0]
+                    turns.append(a)
+                    outside.append(np.where(_corner_mask(dt, len(a)), np.nan, a))
+                turns, outside = np.concatenate(turns), np.concatenate(outside)
+                over_out = int(np.sum(outside > LIMIT_DEG))
+                fails += over_out
+                cells.append(f"{np.nanmax(turns):7.2f} ({int(np.sum(turns > LIMIT_DEG)):3d}/"
+                             f"{over_out:3d} of {int(np.sum(np.isfinite(turns))):5d})")
+            name = method if setting == "default" else f"{method} τ={setting}"
+            print(f"{name:<26}" + "".join(f"{c:>30}" for c in cells)
+                  + ("   PASS" if fails == 0 else "   FAIL")
+                  + f"   τ {min(taus):.3g}–{max(taus):.3g}, CPU {time.process_time() - t0:.0f} s",
+                  flush=True)
 
 
 if __name__ == "__main__":

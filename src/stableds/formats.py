@@ -62,6 +62,7 @@ from .ds.lpvds import LPVDS, attractor_offsets
 from .ds.seds import SEDS
 from .exceptions import ModelFileError
 from .io import check_writable, current_limits, limit_error, read_bytes, write_text
+from .math.gaussian import tempered_mixture
 from .optim.lpv import LPV_CONSTRAINTS
 
 __all__ = ["lpvds_yaml_text", "export_lpvds_yaml", "load_lpvds_yaml", "model_from_lpvds_yaml",
@@ -180,7 +181,8 @@ def lpvds_yaml_text(model: LinearMixtureDS, *, name: str | None = None, x0_all: 
         Fitted model with b_k = −A_k x* (LPV-DS by construction, SEDS by its constraint).
         A SEDS is written with P = I, its set-wide ``margin_`` and ``constraint: "qlf"`` (its
         certificate V = ‖x − x*‖²); SEDS' far-field component, when it has one, is written as
-        one more component.
+        one more component. Tempered scheduling weights (``temperature_`` τ > 1) are written
+        as the equal plain mixture (π', τΣ) of :func:`~stableds.math.gaussian.tempered_mixture`.
     name : str, optional
         Default: ``"stableds <class>"``.
     x0_all : array-like (n_demos, M), optional
@@ -204,6 +206,8 @@ def lpvds_yaml_text(model: LinearMixtureDS, *, name: str | None = None, x0_all: 
     cls = type(model).__name__
     weights, means, covs, A = (np.asarray(v, dtype=float) for v in (
         model.weights_, model.means_, model.covariances_, model.A_))
+    # lpvDS-lib has no temperature: the equal plain mixture (π', τΣ) is written.
+    weights, covs = tempered_mixture(weights, covs, float(model.temperature_))
     if far_field:
         weights, means, covs, A = far_field_component(weights, means, covs, A,
                                                       np.asarray(model.attractor_, dtype=float))
@@ -356,6 +360,7 @@ def model_from_lpvds_yaml(text: str, *, source: str = "lpvDS YAML text") -> LPVD
     model = LPVDS(constraint=p["constraint"])
     model.P_ = p["P"]
     model.margin_ = p["margin"]
+    model.temperature_ = 1.0
     for name, value in (("weights_", weights), ("means_", p["means"]),
                         ("covariances_", p["Sigma"]), ("A_", p["A"]),
                         ("b_", attractor_offsets(p["A"], p["attractor"])),

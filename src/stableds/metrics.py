@@ -23,6 +23,7 @@ from ._validation import (
     check_random_state,
 )
 from .demos import Demonstrations
+from .ds.base import resample_by_arc_length
 from .ds.spaces import PoseSpace
 from .exceptions import DataError
 from .math import quaternion as quat
@@ -58,6 +59,7 @@ __all__ = [
     "pose_errors",
     "pose_time_to_tolerance",
     "field_turn_along",
+    "path_turn",
     "ZERO_VELOCITY_FRACTION",
     "METRIC_UNITS",
 ]
@@ -972,22 +974,67 @@ def field_turn_along(model: Any, path: Any, *, step: float, exclude_radius: floa
     ValueError
         ``step`` is not positive.
     """
-    P = _curve(path, "path")
-    step = check_positive_float(step, "step")
-    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if len(P) < 2 or s[-1] <= 0:
-        raise DataError("path must hold at least two distinct points (T >= 2, positive length).")
-    grid = np.arange(0.0, s[-1] + 0.5 * step, step)
-    points = np.column_stack([np.interp(grid, s, P[:, j]) for j in range(P.shape[1])])
-    V = np.asarray(model.predict(points), dtype=float)
-    speed = np.linalg.norm(V, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        U = V / speed[:, None]
-        cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
-    angles = np.degrees(np.arccos(cos))
+    points = _arc_length_samples(path, step)
+    angles = _turn_angles(np.asarray(model.predict(points), dtype=float))
     if exclude_radius > 0:
         near = np.linalg.norm(points - np.asarray(model.attractor_, float), axis=1) \
             < exclude_radius
         angles[near[:-1] | near[1:]] = np.nan
     return angles, points
+
+
+def path_turn(path: Any, *, step: float, target: Any = None, exclude_radius: float = 0.0
+              ) -> np.ndarray:
+    """Turning angle of a path's own direction over ``step``: what :func:`field_turn_along`
+    measures of a field, measured of the demonstration itself.
+
+    The polyline is resampled at arc-length spacing ``step`` (points p_0, p_1, ...); the angle
+    between the chords p_i → p_{i+1} and p_{i+1} → p_{i+2} is how far the path turns over one
+    step. A field that follows a demonstration faithfully must turn as much where the
+    demonstration does (a corner of a drawn shape).
+
+    Parameters
+    ----------
+    path : array-like (T, d)
+    step : float
+        Arc-length spacing, in the path's units.
+    target : array-like (d,), optional
+        With ``exclude_radius``: angles at a point closer than this to ``target`` are NaN.
+    exclude_radius : float
+
+    Returns
+    -------
+    ndarray (n − 2,)
+        Angles in degrees; angle i is the turn at the resampled point p_{i+1}.
+
+    Raises
+    ------
+    DataError
+        ``path`` is not a (T, d) array with T >= 2 and positive length.
+    ValueError
+        ``step`` is not positive.
+    """
+    points = _arc_length_samples(path, step)
+    angles = _turn_angles(np.diff(points, axis=0))
+    if exclude_radius > 0 and target is not None:
+        near = np.linalg.norm(points - as_float_array(target, "target", ndim=1), axis=1) \
+            < exclude_radius
+        angles[near[:-2] | near[1:-1] | near[2:]] = np.nan
+    return angles
+
+
+def _arc_length_samples(path: Any, step: float) -> np.ndarray:
+    P = _curve(path, "path")
+    step = check_positive_float(step, "step")
+    if len(P) < 2 or not np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)) > 0:
+        raise DataError("path must hold at least two distinct points (T >= 2, positive length).")
+    return resample_by_arc_length(P, step)
+
+
+def _turn_angles(V: np.ndarray) -> np.ndarray:
+    """Angles in degrees between consecutive rows of V (NaN where a row vanishes)."""
+    speed = np.linalg.norm(V, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        U = V / speed[:, None]
+        cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
+    return np.degrees(np.arccos(cos))

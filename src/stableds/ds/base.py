@@ -91,6 +91,9 @@ class DynamicalSystem(BaseEstimator):
     #: Settings added after model files were written: a file without one loads with this
     #: value (the behaviour it was written with) instead of the new default.
     _legacy_params: ClassVar[dict[str, Any]] = {}
+    #: Learned state added after model files were written: a file without one of these fields
+    #: loads with this value (the behaviour it was written with).
+    _legacy_state: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, *, abstract: bool = False, **kwargs: Any) -> None:
         # Only concrete classes are registered, so a model file cannot name an abstract base
@@ -310,11 +313,12 @@ class DynamicalSystem(BaseEstimator):
             model = target(**{**target._legacy_params, **data["params"]})
         except TypeError as exc:
             raise ModelFileError(f"settings of {data['class']} do not match: {exc}") from None
-        missing = [a for a in target._state_attributes if a not in data["state"]]
+        state = {**target._legacy_state, **data["state"]}
+        missing = [a for a in target._state_attributes if a not in state]
         if missing:
             raise ModelFileError(f"{data['class']} state lacks the field(s) {missing}.")
         for name in target._state_attributes:
-            setattr(model, name, data["state"][name])
+            setattr(model, name, state[name])
         try:
             model._check_state()
             model._after_load()
@@ -513,6 +517,111 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
     return RATE_PER_DURATION / T
 
 
+#: ``temperature="auto"``: the scheduling weights may switch no faster than over this fraction
+#: of the mean demonstration's arc length (see :func:`scheduling_temperature`).
+SWITCH_FRACTION = 0.05
+#: ... measured at points this many times closer together than the switch length.
+SWITCH_SAMPLES = 20
+#: Settings accepted as ``temperature`` besides a number ≥ 1.
+TEMPERATURE_RULES = ("auto",)
+
+
+def check_temperature(value: Any) -> float | str:
+    """A ``temperature`` setting: "auto" or a finite number ≥ 1.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting, the value received and what is accepted.
+    """
+    if isinstance(value, str) and value in TEMPERATURE_RULES:
+        return value
+    if not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating)) \
+            and np.isfinite(value) and value >= 1.0:
+        return float(value)
+    raise ValueError(f"temperature must be 'auto' or a number ≥ 1 (1: the mixture's own "
+                     f"posterior); got {value!r}.")
+
+
+def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarray,
+                           attractor: np.ndarray, demos: Demonstrations | None,
+                           weights: np.ndarray,
+                           means: np.ndarray, covariances: np.ndarray) -> float:
+    """τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) for a ``temperature``
+    setting.
+
+    ``"auto"``: the smallest τ ≥ 1 at which the weights, followed along every demonstration,
+    switch from one component to the next over no less than ``SWITCH_FRACTION`` of the mean
+    demonstration's arc length L (:func:`~stableds.math.gaussian.smoothing_temperature`; the
+    paths are resampled at L·``SWITCH_FRACTION``/``SWITCH_SAMPLES`` so that no switch falls
+    between samples), leaving out the points within one switch length of the attractor,
+    where the path ends before any switch could be that long. A rule in units of the data,
+    with no per-data-set setting: a field
+    that switches between linear systems within a small fraction of a millimetre turns its
+    direction there by the angle between the systems (the sharp turns of
+    ``benchmarks/README.md``, "Field smoothness"). Without demonstrations (arrays) the
+    training points and their velocity directions are used and L is estimated as the RMS
+    distance to the attractor times 2. A number is returned as given.
+
+    Parameters
+    ----------
+    setting : float or "auto"
+    X, X_dot : ndarray (N, d)
+        Training positions and velocities.
+    attractor : ndarray (d,)
+    demos : Demonstrations, optional
+        The paths, when fitted from demonstrations.
+    weights, means, covariances : ndarray (K,), (K, d), (K, d, d)
+        The scheduling mixture.
+
+    Returns
+    -------
+    float
+        τ ≥ 1.
+
+    Raises
+    ------
+    ValueError
+        ``setting`` is neither "auto" nor a number ≥ 1.
+    """
+    from ..math.gaussian import smoothing_temperature
+
+    setting = check_temperature(setting)
+    if not isinstance(setting, str):
+        return setting
+    if demos is not None:
+        paths = [np.asarray(p, dtype=float) for p in demos.positions]
+        length = float(np.mean([_arc_length(p) for p in paths]))
+        spacing = SWITCH_FRACTION * length / SWITCH_SAMPLES
+        dense = [resample_by_arc_length(p, spacing) for p in paths if _arc_length(p) > 0]
+        points = np.vstack([p[:-1] for p in dense])
+        steps = np.vstack([np.diff(p, axis=0) for p in dense])
+    else:
+        length = 2.0 * float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
+        points, steps = X, X_dot
+    switch_length = SWITCH_FRACTION * length
+    away = np.linalg.norm(points - attractor, axis=1) > switch_length
+    if not (length > 0 and np.any(away)):
+        return 1.0
+    points, steps = points[away], steps[away]
+    norms = np.linalg.norm(steps, axis=1, keepdims=True)
+    directions = np.divide(steps, norms, out=np.zeros_like(steps), where=norms > 0)
+    return smoothing_temperature(points, directions, weights, means, covariances,
+                                 switch_length=switch_length)
+
+
+def _arc_length(path: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+
+
+def resample_by_arc_length(path: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline ``path`` (T, d) read at arc lengths 0, spacing, 2·spacing, ... (up to its
+    length L, within half a spacing), shape (n, d)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    grid = np.arange(0.0, s[-1] + 0.5 * spacing, spacing)
+    return np.column_stack([np.interp(grid, s, path[:, j]) for j in range(path.shape[1])])
+
+
 def state_array(model: Any, name: str, *, ndim: int | None = None,
                 shape: tuple[int, ...] | None = None) -> np.ndarray:
     """A learned attribute of a loaded model as a finite float array of the expected shape.
@@ -645,7 +754,12 @@ def _check_moving(X: np.ndarray, X_dot: np.ndarray) -> None:
 
 
 class LinearMixtureDS(DynamicalSystem, abstract=True):
-    """f(x) = Σ_k γ_k(x)(A_k x + b_k), γ_k(x) ∝ π_k N(x | μ_k, Σ_k): GMR, SEDS and LPV-DS.
+    """f(x) = Σ_k γ_k(x)(A_k x + b_k), γ_k(x) ∝ (π_k N(x | μ_k, Σ_k))^(1/τ): GMR, SEDS, LPV-DS.
+
+    The scheduling weights γ_k are the mixture's posterior tempered by τ = ``temperature_``
+    ≥ 1 (τ = 1: the posterior itself; larger τ: smoother switches between components, see
+    :func:`~stableds.math.gaussian.smoothing_temperature`). They are convex weights for every
+    τ, so a certificate that holds for each component alone (QLF, P-QLF) holds for any τ.
 
     Learned attributes
     ------------------
@@ -655,10 +769,13 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     A_ : ndarray (K, d, d)
     b_ : ndarray (K, d)
     attractor_ : ndarray (d,)
+    temperature_ : float          τ ≥ 1 of the scheduling weights (files without it: 1)
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
-        "weights_", "means_", "covariances_", "A_", "b_", "attractor_")
+        "weights_", "means_", "covariances_", "A_", "b_", "attractor_", "temperature_")
+    _legacy_state: ClassVar[dict[str, Any]] = {"temperature_": 1.0}
+    _legacy_params: ClassVar[dict[str, Any]] = {"temperature": 1.0}
 
     @property
     def n_components_(self) -> int:
@@ -666,7 +783,9 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         return int(len(self.weights_))
 
     def _set_mixture(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray) -> None:
+                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray, *,
+                     temperature: float = 1.0) -> None:
+        self.temperature_ = float(temperature)
         self.weights_ = np.asarray(weights, dtype=float)
         self.means_ = np.asarray(means, dtype=float)
         self.covariances_ = np.asarray(covariances, dtype=float)
@@ -685,6 +804,11 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             state_array(self, name, shape=shape)
         check_weights_field(self, "weights_")
         check_spd_field(self, "covariances_")
+        tau = float(state_array(self, "temperature_", shape=()))
+        if not (np.isfinite(tau) and tau >= 1.0):
+            raise ModelFileError(f"{type(self).__name__} field 'temperature_' must be a finite "
+                                 f"number ≥ 1; got {tau!r}. The file was edited or is "
+                                 "corrupted.")
 
     def _after_load(self) -> None:
         for name in self._state_attributes:
@@ -692,7 +816,7 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             if isinstance(value, (list, tuple)):
                 setattr(self, name, np.asarray(value, dtype=float))
         self._cache = mixture_cache(self.weights_, self.means_, self.covariances_, self.A_,
-                                    self.b_)
+                                    self.b_, temperature=float(self.temperature_))
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         n = X.shape[0]
@@ -714,7 +838,7 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
 
 
 def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                  A: np.ndarray, b: np.ndarray) -> dict[str, Any]:
+                  A: np.ndarray, b: np.ndarray, *, temperature: float = 1.0) -> dict[str, Any]:
     """Precompute the matrices that make evaluation a few matrix products.
 
     With y = x − c (c the mean of the component means, which keeps the numbers small),
@@ -726,19 +850,22 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
     i ≤ j, y_i and 1) with a (n_monomials, K) matrix; the coefficients come from
     :func:`~stableds.math.gaussian.gaussian_log_pdf_quadratic`. Arrays are laid out
     (features, points) so that every reduction over components runs along contiguous rows.
+    ``temperature`` τ divides the log-weights: γ_k ∝ (π_k N(x | k))^(1/τ), the tempered
+    posterior of :func:`~stableds.math.gaussian.log_responsibilities`.
     """
     K, d = means.shape
     center = means.mean(axis=0)
     iu, ju = np.triu_indices(d)
     w2, w1, w0 = gaussian_log_pdf_quadratic(means, covariances, center)
     w0 = w0 + np.log(weights)
+    W = np.hstack([w2, w1, w0[:, None]]) / float(temperature)
     return {
         "K": K,
         "d": d,
         "center": center[:, None],
         "iu": iu,
         "ju": ju,
-        "W": np.ascontiguousarray(np.hstack([w2, w1, w0[:, None]])),  # (K, n_features)
+        "W": np.ascontiguousarray(W),                                  # (K, n_features)
         "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
         "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
     }
@@ -766,7 +893,8 @@ def _unnormalized_gamma(F: np.ndarray, cache: dict) -> tuple[np.ndarray, np.ndar
 
 
 def mixture_log_weights(X: np.ndarray, cache: dict) -> np.ndarray:
-    """log π_k N(x_n | k) for every point and component, shape (n, K)."""
+    """log π_k N(x_n | k) for every point and component (divided by the cache's temperature),
+    shape (n, K)."""
     F, _ = _features(X, cache)
     return (cache["W"] @ F).T
 

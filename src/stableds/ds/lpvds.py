@@ -38,9 +38,11 @@ from .base import (
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
+    check_temperature,
     duration_margin,
     mixture_cache,
     mixture_gamma,
+    scheduling_temperature,
     state_array,
 )
 
@@ -105,11 +107,23 @@ class LPVDS(LinearMixtureDS):
         when the estimate exceeds the budget — before step 1 for the part known without K, else
         right after step 1 — with the estimate and the settings that bring it down. None
         solves whatever the estimate.
+    temperature : float ≥ 1 or "auto", default "auto"
+        τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) (the mixture's posterior
+        tempered as in Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural
+        Networks). Narrow components far apart relative to their widths make the posterior a
+        step function along the demonstrations, and the field then turns by the angle between
+        two linear systems within a fraction of a millimetre. ``"auto"``: the smallest τ at
+        which the weights switch over no less than 5 % of the mean demonstration's length
+        (:func:`~stableds.ds.base.scheduling_temperature`); step 2 is solved with these
+        weights. 1: the posterior itself (models saved before this setting load with 1).
+        Any τ keeps the certificate: the weights stay convex and every A_k satisfies the
+        QLF / P-QLF condition on its own.
     random_state : int, default 0
 
     Learned attributes
     ------------------
-    weights_, means_, covariances_, A_, b_, attractor_ : see :class:`LinearMixtureDS`
+    weights_, means_, covariances_, A_, b_, attractor_, temperature_ : see
+        :class:`LinearMixtureDS`
     P_ : ndarray (d, d)
         Lyapunov matrix (identity for QLF).
     margin_ : float
@@ -128,7 +142,7 @@ class LPVDS(LinearMixtureDS):
                  n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
-                 random_state: int | None = 0) -> None:
+                 temperature: float | str = "auto", random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
         self.n_components = n_components
@@ -140,6 +154,7 @@ class LPVDS(LinearMixtureDS):
         self.p_min_eig = p_min_eig
         self.max_joint_iter = max_joint_iter
         self.max_sdp_seconds = max_sdp_seconds
+        self.temperature = temperature
         self.random_state = random_state
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
@@ -154,6 +169,7 @@ class LPVDS(LinearMixtureDS):
         check_positive_int(self.max_joint_iter, "max_joint_iter")
         if self.max_sdp_seconds is not None:
             check_positive_float(self.max_sdp_seconds, "max_sdp_seconds")
+        check_temperature(self.temperature)
         n_unique = check_convergent_data(X, X_dot, attractor, demos)
         self._check_cost(X.shape[1], None, len(X))  # the part known before K: P, one component
         margin = self.margin
@@ -172,8 +188,10 @@ class LPVDS(LinearMixtureDS):
         self._check_cost(d, K, len(X))
         zeros = np.zeros((K, d, d))
         try:
+            tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos,
+                                         mix.weights, mix.means, mix.covariances)
             gamma = mixture_gamma(X, mixture_cache(mix.weights, mix.means, mix.covariances,
-                                                   zeros, zeros[:, :, 0]))
+                                                   zeros, zeros[:, :, 0], temperature=tau))
         except np.linalg.LinAlgError:
             raise DataError("clustering returned a covariance that is not positive definite; "
                             "increase reg_covar or use fewer components.") from None
@@ -191,7 +209,7 @@ class LPVDS(LinearMixtureDS):
                           "clustering_time_s": t1 - t0, "optimization_time_s": t2 - t1,
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
         self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A,
-                          attractor_offsets(sol.A, attractor), attractor)
+                          attractor_offsets(sol.A, attractor), attractor, temperature=tau)
 
     def _check_cost(self, d: int, K: int | None, n: int) -> None:
         """Refuse a step 2 whose estimated time exceeds ``max_sdp_seconds`` (K None: the lower

@@ -39,9 +39,11 @@ from .base import (
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
+    check_temperature,
     duration_margin,
     mixture_cache,
     mixture_velocity,
+    scheduling_temperature,
     state_array,
 )
 
@@ -111,6 +113,12 @@ class SEDS(LinearMixtureDS):
         EM restarts used for the initial guess.
     far_field : bool, default True
         Add the fixed far-field component (see Notes).
+    temperature : float ≥ 1 or "auto", default 1.0
+        τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
+        :class:`~stableds.ds.lpvds.LPVDS`), applied after the solve; it keeps the certificate
+        (each A_k is certified on its own). Off by default: the solve fits the components to
+        the untempered posterior, and smoothing afterwards costs accuracy
+        (``benchmarks/README.md``, "Field smoothness").
     random_state : int, default 0
         Seed of the EM initialization.
 
@@ -196,7 +204,7 @@ class SEDS(LinearMixtureDS):
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 random_state: int | None = 0) -> None:
+                 temperature: float | str = 1.0, random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
         self.objective = objective
@@ -208,6 +216,7 @@ class SEDS(LinearMixtureDS):
         self.reg_covar = reg_covar
         self.n_init = n_init
         self.far_field = far_field
+        self.temperature = temperature
         self.random_state = random_state
 
     def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
@@ -244,6 +253,7 @@ class SEDS(LinearMixtureDS):
         check_positive_int(self.select_iter, "select_iter")
         check_positive_int(self.select_points, "select_points")
         tol = check_positive_float(self.tol, "tol")
+        check_temperature(self.temperature)
         check_convergent_data(X, X_dot, attractor, demos)
         n, d = X.shape
         candidates = _candidate_ks(self.n_components, self.k_range, n, d)
@@ -277,7 +287,7 @@ class SEDS(LinearMixtureDS):
                 f"(L-BFGS-B status {result.status}: {result.message}); increase max_iter.",
                 ConvergenceWarning, stacklevel=3)
         self.bic_scores_ = scores if len(candidates) > 1 else {}
-        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter)
+        self._store(result, far, X, X_dot, attractor, demos, sx, sv, objective, n_iter)
         cert = self.stability_certificate()
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
@@ -352,8 +362,8 @@ class SEDS(LinearMixtureDS):
         return FarField(weight=FAR_WEIGHT, spread=FAR_SPREAD * reach, rate=1.0, cond_var=1.0)
 
     def _store(self, result: SedsResult, far: FarField | None, X: np.ndarray,
-               X_dot: np.ndarray, attractor: np.ndarray, sx: float, sv: float, objective: str,
-               n_iter: int) -> None:
+               X_dot: np.ndarray, attractor: np.ndarray, demos: Demonstrations | None,
+               sx: float, sv: float, objective: str, n_iter: int) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
         A = (sv / sx) * p.A
@@ -370,9 +380,14 @@ class SEDS(LinearMixtureDS):
             margins = np.append(margins, 2.0 * far.rate)
         self.margins_ = margins * (sv / sx)
         self.far_field_ = far is not None
+        # τ after the solve: the components are certified one by one, so any weighting keeps
+        # the certificate.
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
+                                     mu_x, cov_x)
         # J of the returned model (for the likelihood the far field joined after the solve).
         if objective == "mse":
-            F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b))
+            F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b,
+                                                  temperature=tau))
             self.objective_value_ = 0.5 * float(np.mean(np.sum((F - X_dot) ** 2, axis=1)))
         else:
             self.objective_value_ = -float(np.mean(gmm_log_likelihood(
@@ -381,7 +396,7 @@ class SEDS(LinearMixtureDS):
         self.converged_ = bool(result.converged)
         self.fit_info_ = {"n_iter": int(n_iter), "stop_reason": result.stop_reason,
                           "message": result.message, "objective_value": self.objective_value_}
-        self._set_mixture(p.weights, mu_x, cov_x, A, b, attractor)
+        self._set_mixture(p.weights, mu_x, cov_x, A, b, attractor, temperature=tau)
 
     @property
     def n_components_(self) -> int:

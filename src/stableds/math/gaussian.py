@@ -129,11 +129,117 @@ def gaussian_log_pdf_quadratic(means: np.ndarray, covariances: np.ndarray, cente
 
 
 def log_responsibilities(X: np.ndarray, weights: np.ndarray, means: np.ndarray,
-                         covariances: np.ndarray, prec_chol: np.ndarray | None = None
-                         ) -> np.ndarray:
-    """log γ_k(x_n) = log π_k N(x_n|k) − log Σ_j π_j N(x_n|j), shape (N, K)."""
+                         covariances: np.ndarray, prec_chol: np.ndarray | None = None, *,
+                         temperature: float = 1.0) -> np.ndarray:
+    """log γ_k(x_n), shape (N, K): the mixture's posterior, tempered by ``temperature`` τ.
+
+    γ_k(x) = (π_k N(x|k))^(1/τ) / Σ_j (π_j N(x|j))^(1/τ); τ = 1 is the posterior
+    log π_k N(x_n|k) − log Σ_j π_j N(x_n|j), τ > 1 flattens it (the tempered posteriors of
+    annealed EM, Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural Networks).
+    """
     log_joint = gaussian_log_pdf(X, means, covariances, prec_chol) + np.log(weights)[None, :]
+    log_joint /= float(temperature)
     return log_joint - logsumexp(log_joint, axis=1, keepdims=True)
+
+
+def tempered_mixture(weights: np.ndarray, covariances: np.ndarray, temperature: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The plain mixture whose posterior is the tempered one: (π'_k, τ Σ_k).
+
+    (π_k N(x | μ_k, Σ_k))^(1/τ) = c · π'_k N(x | μ_k, τΣ_k) with c the same for every k and
+    π'_k ∝ π_k^(1/τ) |Σ_k|^((1 − 1/τ)/2), so :func:`log_responsibilities` with ``temperature``
+    τ equals it with these weights and covariances at τ = 1 (for runtimes without a
+    temperature, e.g. lpvDS-lib).
+
+    Returns
+    -------
+    weights : ndarray (K,)
+        Summing to 1.
+    covariances : ndarray (K, d, d)
+    """
+    tau = float(temperature)
+    logdet = 2.0 * np.sum(np.log(np.diagonal(np.linalg.cholesky(covariances), axis1=1,
+                                                 axis2=2)), axis=1)
+    log_w = np.log(weights) / tau + 0.5 * (1.0 - 1.0 / tau) * logdet
+    return np.exp(log_w - logsumexp(log_w)), tau * np.asarray(covariances, dtype=float)
+
+
+def responsibility_switch_rate(X: np.ndarray, directions: np.ndarray, weights: np.ndarray,
+                               means: np.ndarray, covariances: np.ndarray, *,
+                               temperature: float = 1.0) -> np.ndarray:
+    """How fast the tempered posterior moves along unit ``directions``: ½ Σ_k |∂γ_k/∂t|.
+
+    With ℓ_k = log π_k N(x|k), ∂ℓ_k/∂t = −(x − μ_k)ᵀ Σ_k⁻¹ t and
+    ∂γ_k/∂t = γ_k (∂ℓ_k/∂t − Σ_j γ_j ∂ℓ_j/∂t) / τ. The rate is per unit length: a full
+    switch from one component to another accumulates ∫ r ds = 1 along the path, so 1 / r is
+    the length over which the weights would switch at the local rate.
+
+    Parameters
+    ----------
+    X : ndarray (N, d)
+    directions : ndarray (N, d)
+        Unit tangents t_n of the path at X (rows of zeros give rate 0).
+    weights, means, covariances : ndarray (K,), (K, d), (K, d, d)
+    temperature : float
+        τ of :func:`log_responsibilities`.
+
+    Returns
+    -------
+    ndarray (N,)
+        Rates in 1 / (units of X).
+    """
+    U = precision_cholesky(covariances)
+    gamma = np.exp(log_responsibilities(X, weights, means, covariances, U,
+                                        temperature=temperature))
+    prec = U @ np.swapaxes(U, 1, 2)
+    slopes = -np.einsum("nkd,kde,ne->nk", X[:, None, :] - means[None], prec, directions)
+    dgamma = gamma * (slopes - np.sum(gamma * slopes, axis=1, keepdims=True))
+    return 0.5 * np.abs(dgamma).sum(axis=1) / float(temperature)
+
+
+def smoothing_temperature(X: np.ndarray, directions: np.ndarray, weights: np.ndarray,
+                          means: np.ndarray, covariances: np.ndarray, *, switch_length: float,
+                          max_temperature: float = 1e6) -> float:
+    """The smallest τ ≥ 1 at which the weights switch no faster than over ``switch_length``.
+
+    τ is chosen so that max_n :func:`responsibility_switch_rate` ≤ 1 / ``switch_length`` along
+    the given points and directions (the demonstrations): narrow components far apart
+    relative to their widths make the posterior a step function along a path, and tempering
+    widens every switch in proportion to τ (exactly for two components) without moving where
+    it happens. Found by doubling, then bisection in log τ; τ = 1 when the posterior already
+    switches slowly enough.
+
+    Parameters
+    ----------
+    X, directions : ndarray (N, d)
+        Points on the paths and their unit tangents.
+    weights, means, covariances : ndarray (K,), (K, d), (K, d, d)
+    switch_length : float
+        Shortest length over which a switch may happen, in the units of X.
+    max_temperature : float
+        Upper end of the search.
+
+    Returns
+    -------
+    float
+        τ in [1, ``max_temperature``].
+    """
+    def too_fast(tau: float) -> bool:
+        rate = responsibility_switch_rate(X, directions, weights, means, covariances,
+                                          temperature=tau)
+        return float(rate.max(initial=0.0)) * switch_length > 1.0
+
+    if not too_fast(1.0):
+        return 1.0
+    lo, hi = 1.0, 2.0
+    while too_fast(hi):
+        if hi >= max_temperature:
+            return float(max_temperature)
+        lo, hi = hi, min(2.0 * hi, max_temperature)
+    for _ in range(20):
+        mid = float(np.sqrt(lo * hi))
+        lo, hi = (mid, hi) if too_fast(mid) else (lo, mid)
+    return hi
 
 
 
