@@ -158,6 +158,8 @@ def tempered_mixture(weights: np.ndarray, covariances: np.ndarray, temperature: 
     covariances : ndarray (K, d, d)
     """
     tau = float(temperature)
+    if tau == 1.0:
+        return np.asarray(weights, dtype=float), np.asarray(covariances, dtype=float)
     logdet = 2.0 * np.sum(np.log(np.diagonal(np.linalg.cholesky(covariances), axis1=1,
                                                  axis2=2)), axis=1)
     log_w = np.log(weights) / tau + 0.5 * (1.0 - 1.0 / tau) * logdet
