@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.special import softmax
 
-from stableds import GMRDS, LPVDS
+from stableds import GMRDS, LPVDS, SEDS
 from stableds.data import load_lasa
 from stableds.ds.base import check_temperature, mixture_cache, mixture_gamma
 from stableds.exceptions import ModelFileError
@@ -200,3 +200,17 @@ def test_path_turn_of_a_corner_and_of_a_circle():
     # Near the target: NaN.
     near = path_turn(circle, step=h, target=circle[-1], exclude_radius=5.0)
     assert np.isnan(near[-1]) and np.isfinite(near[0])
+
+
+def test_seds_with_smoothing_keeps_its_certificate():
+    demos = load_lasa("Sshape", subsample=10)
+    with pytest.warns(Warning):  # a short solve: ConvergenceWarning at max_iter
+        model = SEDS(n_components=4, max_iter=40, temperature=8.0).fit(demos)
+    assert model.temperature_ == 8.0
+    assert model.stability_certificate().holds
+    rng = np.random.default_rng(5)
+    lo, hi = demos.X.min(axis=0), demos.X.max(axis=0)
+    X = rng.uniform(lo - (hi - lo), hi + (hi - lo), size=(5000, 2))
+    vdot = lyapunov_derivative(X, model.predict(X), model.attractor_)
+    e2 = np.sum((X - model.attractor_) ** 2, axis=1)
+    assert np.all(vdot <= -model.margin_ * e2 * (1 - 1e-9))
