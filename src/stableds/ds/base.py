@@ -22,7 +22,7 @@ from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
-from ..math.gaussian import gaussian_log_pdf_quadratic
+from ..math.gaussian import gaussian_log_pdf_quadratic, smoothing_temperature
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
 
@@ -545,8 +545,8 @@ def check_temperature(value: Any) -> float | str:
 
 def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarray,
                            attractor: np.ndarray, demos: Demonstrations | None,
-                           weights: np.ndarray,
-                           means: np.ndarray, covariances: np.ndarray) -> float:
+                           weights: np.ndarray, means: np.ndarray, covariances: np.ndarray
+                           ) -> float:
     """τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) for a ``temperature``
     setting.
 
@@ -556,12 +556,11 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     paths are resampled at L·``SWITCH_FRACTION``/``SWITCH_SAMPLES`` so that no switch falls
     between samples), leaving out the points within one switch length of the attractor,
     where the path ends before any switch could be that long. A rule in units of the data,
-    with no per-data-set setting: a field
-    that switches between linear systems within a small fraction of a millimetre turns its
-    direction there by the angle between the systems (the sharp turns of
-    ``benchmarks/README.md``, "Field smoothness"). Without demonstrations (arrays) the
-    training points and their velocity directions are used and L is estimated as the RMS
-    distance to the attractor times 2. A number is returned as given.
+    with no per-data-set setting: a field that switches between linear systems within a
+    small fraction of a millimetre turns its direction there by the angle between the
+    systems (the sharp turns of ``benchmarks/README.md``, "Field smoothness"). Without
+    demonstrations (arrays) the training points and their velocity directions are used and
+    L is estimated as twice the RMS distance to the attractor. A number is returned as given.
 
     Parameters
     ----------
@@ -584,8 +583,6 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     ValueError
         ``setting`` is neither "auto" nor a number ≥ 1.
     """
-    from ..math.gaussian import smoothing_temperature
-
     setting = check_temperature(setting)
     if not isinstance(setting, str):
         return setting

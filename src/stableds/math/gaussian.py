@@ -190,13 +190,27 @@ def responsibility_switch_rate(X: np.ndarray, directions: np.ndarray, weights: n
     ndarray (N,)
         Rates in 1 / (units of X).
     """
+    log_joint, slopes = _switch_terms(X, directions, weights, means, covariances)
+    return _switch_rate(log_joint, slopes, float(temperature))
+
+
+def _switch_terms(X: np.ndarray, directions: np.ndarray, weights: np.ndarray,
+                  means: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log π_k N(x_n|k) and the slopes ∂/∂t of it, both (N, K), independent of τ."""
     U = precision_cholesky(covariances)
-    gamma = np.exp(log_responsibilities(X, weights, means, covariances, U,
-                                        temperature=temperature))
-    prec = U @ np.swapaxes(U, 1, 2)
-    slopes = -np.einsum("nkd,kde,ne->nk", X[:, None, :] - means[None], prec, directions)
+    log_joint = gaussian_log_pdf(X, means, covariances, U) + np.log(weights)[None, :]
+    # (x − μ_k)ᵀ Σ_k⁻¹ t = (Uᵀ(x − μ_k)) · (Uᵀ t), one (N, d) @ (d, d) product per component.
+    slopes = np.column_stack([
+        -np.einsum("nd,nd->n", (X - mu) @ Uk, directions @ Uk) for mu, Uk in zip(means, U,
+                                                                                  strict=True)])
+    return log_joint, slopes
+
+
+def _switch_rate(log_joint: np.ndarray, slopes: np.ndarray, tau: float) -> np.ndarray:
+    scaled = log_joint / tau
+    gamma = np.exp(scaled - logsumexp(scaled, axis=1, keepdims=True))
     dgamma = gamma * (slopes - np.sum(gamma * slopes, axis=1, keepdims=True))
-    return 0.5 * np.abs(dgamma).sum(axis=1) / float(temperature)
+    return 0.5 * np.abs(dgamma).sum(axis=1) / tau
 
 
 def smoothing_temperature(X: np.ndarray, directions: np.ndarray, weights: np.ndarray,
@@ -226,10 +240,10 @@ def smoothing_temperature(X: np.ndarray, directions: np.ndarray, weights: np.nda
     float
         τ in [1, ``max_temperature``].
     """
+    log_joint, slopes = _switch_terms(X, directions, weights, means, covariances)
+
     def too_fast(tau: float) -> bool:
-        rate = responsibility_switch_rate(X, directions, weights, means, covariances,
-                                          temperature=tau)
-        return float(rate.max(initial=0.0)) * switch_length > 1.0
+        return float(_switch_rate(log_joint, slopes, tau).max(initial=0.0)) * switch_length > 1.0
 
     if not too_fast(1.0):
         return 1.0
