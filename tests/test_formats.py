@@ -34,9 +34,7 @@ def model():
         demos.append(np.column_stack([(1 - s) * (3 + m) * np.cos(2 * s),
                                       (1 - s) * 2 * np.sin(5 * s) + (1 - s)]) + [1.0, -2.0])
     data = Demonstrations.from_arrays(demos, dt=0.02, attractor=[1.0, -2.0])
-    # temperature=1: written as is, so the round trip is bit-identical (a tempered model is
-    # written as its equal plain mixture: test_scheduling_temperature.py).
-    return LPVDS(constraint="pqlf", n_components=3, n_init=1, temperature=1.0).fit(data), data
+    return LPVDS(constraint="pqlf", n_components=3, n_init=1).fit(data), data
 
 
 @pytest.fixture(scope="module")

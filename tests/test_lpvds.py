@@ -62,9 +62,7 @@ def curved():
 
 @pytest.fixture(scope="module")
 def fitted_2d(curved):
-    # The plain posterior (temperature=1): the tests compare the constraints; the tempered
-    # weights are tested in test_scheduling_temperature.py.
-    return {c: LPVDS(constraint=c, n_components=4, n_init=1, temperature=1.0).fit(curved)
+    return {c: LPVDS(constraint=c, n_components=4, n_init=1).fit(curved)
             for c in ("qlf", "pqlf", "pqlf-joint")}
 
 

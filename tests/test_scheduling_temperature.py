@@ -114,8 +114,8 @@ def test_bad_temperature_settings_are_refused_with_the_name(bad):
 @pytest.fixture(scope="module")
 def worm_models():
     demos = load_lasa("Worm", subsample=2)
-    plain = LPVDS(temperature=1.0).fit(demos)
-    smooth = LPVDS().fit(demos)  # default "auto"
+    plain = LPVDS().fit(demos)  # default: the plain posterior
+    smooth = LPVDS(temperature="auto").fit(demos)
     return demos, plain, smooth
 
 

@@ -107,7 +107,7 @@ class LPVDS(LinearMixtureDS):
         when the estimate exceeds the budget — before step 1 for the part known without K, else
         right after step 1 — with the estimate and the settings that bring it down. None
         solves whatever the estimate.
-    temperature : float ≥ 1 or "auto", default "auto"
+    temperature : float ≥ 1 or "auto", default 1.0
         τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) (the mixture's posterior
         tempered as in Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural
         Networks). Narrow components far apart relative to their widths make the posterior a
@@ -115,9 +115,12 @@ class LPVDS(LinearMixtureDS):
         two linear systems within a fraction of a millimetre. ``"auto"``: the smallest τ at
         which the weights switch over no less than 5 % of the mean demonstration's length
         (:func:`~stableds.ds.base.scheduling_temperature`); step 2 is solved with these
-        weights. 1: the posterior itself (models saved before this setting load with 1).
-        Any τ keeps the certificate: the weights stay convex and every A_k satisfies the
-        QLF / P-QLF condition on its own.
+        weights. 1 (the default): the posterior itself, as in models saved before this
+        setting. ``"auto"`` smooths the field and improves the fit on shapes with sharp
+        switches, but on shapes with real corners, or whose neighbouring components agree, it
+        costs accuracy (``benchmarks/README.md``, "Field smoothness"). Any τ keeps the
+        certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
+        condition on its own.
     random_state : int, default 0
 
     Learned attributes
@@ -142,7 +145,7 @@ class LPVDS(LinearMixtureDS):
                  n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
-                 temperature: float | str = "auto", random_state: int | None = 0) -> None:
+                 temperature: float | str = 1.0, random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
         self.n_components = n_components
