@@ -153,7 +153,7 @@ class Arm:
             How errors call the point (e.g. ``"start"``).
         seed : array-like (n,), optional
             A joint configuration the solution should stay close to: the IK then returns the
-            solution on the seed's branch (elbow, wrist) rather than the one nearest the
+            solution on the initial guess's branch (elbow, wrist) rather than the one nearest the
             arm's :attr:`posture` (see :meth:`start_configuration`).
 
         Raises
@@ -521,7 +521,7 @@ class PandaArm(Arm):
         Without ``seed``: roboticstoolbox's Levenberg–Marquardt ``ikine_LM`` from the
         :attr:`posture`. With ``seed``: Newton steps of the differential IK from the seed
         (:meth:`Arm.reach_from`, at most ``SEED_STEP`` m or rad of task error per step, so
-        the iterates follow the straight path from the seed's pose), joints kept
+        the iterates follow the straight path from the initial guess's pose), joints kept
         :data:`SEED_LIMIT_MARGIN` rad inside their limits and pushed out of the buffer
         next to them through the null space; when that does not converge, the unseeded IK.
         """
