@@ -251,3 +251,33 @@ def test_demos_of_different_shapes_are_unrolled_one_by_one():
     assert np.median(cos) > 0.9 and model.stability_certificate().holds
     with pytest.raises(ValueError, match="paths must be one of 'auto', 'mean', 'each'"):
         DiffeoDS(paths="all").fit(one)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), d=st.integers(1, 4), spread=st.floats(0.1, 30.0))
+def test_point_velocity_equals_the_batch_field(seed, d, spread):
+    maps = _maps(seed, d=d, scale=0.5)
+    rng = np.random.default_rng(seed + 7)
+    centers = rng.normal(size=(25, d))
+    eta, offset, floor = rng.normal(size=25), float(rng.normal()), 0.2
+    z_star = D.coupling_forward(np.zeros((1, d)), maps)[0][0]
+    field = D.point_field(maps, z_star, 0.7, centers, 0.6, eta, offset, floor)
+    U = rng.normal(size=(20, d)) * spread
+    U[0] = centers[3] + 0.01        # inside bumps, and at the attractor
+    U[1] = 0.0
+    s = D.speed_field(U, centers, 0.6, eta, offset, floor)
+    batch = D.pullback_velocity(U, maps, z_star, 0.7, s)
+    point = np.array([D.point_velocity(field, u.tolist()) for u in U])
+    assert np.allclose(point, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+
+
+def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
+    import stableds.ds.diffeo as module
+
+    X = np.random.default_rng(4).normal(size=(module.POINT_BATCH, 2)) * 8
+    fast = np.array([model.predict(x) for x in X])
+    assert np.array_equal(model.predict(X), fast)                  # small batch: point path
+    monkeypatch.setattr(module, "POINT_BATCH", 0)
+    batch = model.predict(X)
+    assert np.allclose(fast, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    assert model.predict(X[0]).shape == (2,)

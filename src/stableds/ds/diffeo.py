@@ -40,6 +40,8 @@ from ..math.diffeo import (
     inverse_lipschitz_bound,
     layer_tables,
     line_targets,
+    point_field,
+    point_velocity,
     pullback_velocity,
     random_couplings,
     resampled_paths,
@@ -49,7 +51,12 @@ from ..math.diffeo import (
 from ..math.lyapunov import StabilityCertificate
 from .base import CHUNK, DynamicalSystem, check_convergent_data, duration_margin, state_array
 
-__all__ = ["DiffeoDS", "PATH_SPREAD"]
+__all__ = ["DiffeoDS", "PATH_SPREAD", "POINT_BATCH"]
+
+#: ``predict`` evaluates batches of at most this many points one point at a time
+#: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
+#: batch path); larger batches go through the vectorized :func:`pullback_velocity`.
+POINT_BATCH = 4
 
 #: ``paths="auto"`` unrolls each demo on its own line when one strays farther than this
 #: fraction of the data's bounding-box diagonal from the mean path (at equal fractions of
@@ -223,8 +230,16 @@ class DiffeoDS(DynamicalSystem):
         self._cached_maps = layer_tables(self._maps())
         d = len(self.attractor_)
         self._latent_target = coupling_forward(np.zeros((1, d)), self._cached_maps)[0][0]
+        self._point_field = point_field(
+            self._maps(), self._latent_target, self.gain_, self.speed_centers_,
+            self.speed_radius_, self.speed_weights_, self.speed_offset_, self.speed_floor_)
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
+        if len(X) <= POINT_BATCH:
+            att, scale, field = self.attractor_.tolist(), self.scale_, self._point_field
+            return np.array([[scale * v for v in point_velocity(
+                field, [(xi - ai) / scale for xi, ai in zip(x, att, strict=True)])]
+                for x in X.tolist()]).reshape(X.shape)
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
             U = (X[start:start + CHUNK] - self.attractor_) / self.scale_

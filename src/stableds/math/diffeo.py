@@ -51,6 +51,7 @@ stable latent system.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +69,9 @@ __all__ = [
     "matching_loss",
     "fit_couplings",
     "pullback_velocity",
+    "PointField",
+    "point_field",
+    "point_velocity",
     "speed_field",
     "speed_lower_bound",
     "fit_speed",
@@ -297,6 +301,114 @@ def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: n
     if speed is not None:
         g *= speed[:, None]
     return np.linalg.solve(J, g[:, :, None])[:, :, 0]
+
+
+@dataclass(frozen=True)
+class PointField:
+    """The pulled-back field prepared for one point at a time (:func:`point_velocity`).
+
+    Attributes
+    ----------
+    layers : tuple of (int, tuple of int, ndarray (2, 2M), ndarray (2M, 2d))
+        Per layer (k, the other coordinates, A, W): with a = sin((s, 1) A), a @ W is
+        (t(s), t'(s)); A stacks ω‖ω over (β + π/2)‖β, so one sine gives cos and sin
+        (cos x = sin(x + π/2)), and W = [[√(2/M) θ, 0], [0, −√(2/M) ω θ]].
+    latent_target : tuple of float
+        z* = φ(0).
+    gain : float
+    center_columns : tuple of ndarray (P,)
+        The speed factor's bump centres, one contiguous array per coordinate.
+    radius, offset, floor : float
+    weights : ndarray (P,)
+    """
+
+    layers: tuple
+    latent_target: tuple
+    gain: float
+    center_columns: tuple
+    radius: float
+    weights: np.ndarray
+    offset: float
+    floor: float
+
+
+def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
+                centers: np.ndarray, radius: float, weights: np.ndarray, offset: float,
+                floor: float = 0.0) -> PointField:
+    """Precompute :class:`PointField` from φ's layers and the speed factor's parameters."""
+    M = maps.frequencies.shape[1] if maps.frequencies.ndim == 2 else 1
+    d = maps.weights.shape[2]
+    c0 = np.sqrt(2.0 / max(M, 1))
+    layers = []
+    for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
+                                      maps.weights, strict=True):
+        A = np.vstack([np.concatenate([omega, omega]),
+                       np.concatenate([phase + 0.5 * np.pi, phase])])
+        W = np.zeros((2 * M, 2 * d))
+        W[:M, :d] = c0 * theta
+        W[M:, d:] = -c0 * omega[:, None] * theta
+        layers.append((int(k), tuple(j for j in range(d) if j != int(k)), A, W))
+    C = np.asarray(centers, dtype=float).reshape(-1, d)
+    return PointField(layers=tuple(layers),
+                      latent_target=tuple(float(v) for v in latent_target), gain=float(gain),
+                      center_columns=tuple(C[:, j].copy() for j in range(d)),
+                      radius=float(radius), weights=np.asarray(weights, dtype=float),
+                      offset=float(offset), floor=float(floor))
+
+
+def point_velocity(field: PointField, u: list[float]) -> list[float]:
+    """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) at one normalized point, as a list of d floats.
+
+    The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
+    rounding), computed without forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and
+    since t_l' has a zero k-th entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ g is g with
+    v ← v − t_l' v_k applied for l = L, …, 1. One sine call and two small products per layer,
+    the rest in Python floats (numpy's per-call cost dominates for one point); the speed
+    factor sums only the bumps whose ball contains u.
+
+    Parameters
+    ----------
+    field : PointField
+    u : list of float (d,)
+        (x − x*) / ℓ; not modified.
+    """
+    y = list(u)
+    buf = np.ones(2)
+    slopes = []
+    d = len(y)
+    for k, others, A, W in field.layers:
+        buf[0] = y[k]
+        a = buf.dot(A)
+        np.sin(a, out=a)
+        r = a.dot(W).tolist()
+        for j in others:
+            y[j] += r[j]
+        slopes.append(r)
+    # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r)), bumps containing u only
+    d2 = None
+    for column, uj in zip(field.center_columns, u, strict=True):
+        diff = column - uj
+        diff *= diff
+        if d2 is None:
+            d2 = diff
+        else:
+            d2 += diff
+    sigma = field.offset
+    if d2 is not None:
+        R = field.radius
+        eta = field.weights
+        for i in np.flatnonzero(d2 < R * R).tolist():
+            q = math.sqrt(d2[i]) / R
+            t = 1.0 - q
+            t2 = t * t
+            sigma += float(eta[i]) * (t2 * t2 * (4.0 * q + 1.0))
+    c = -field.gain * (field.floor + math.exp(sigma))
+    v = [c * (yj - zj) for yj, zj in zip(y, field.latent_target, strict=True)]
+    for (k, others, _, _), r in zip(reversed(field.layers), reversed(slopes), strict=True):
+        vk = v[k]
+        for j in others:
+            v[j] -= r[d + j] * vk
+    return v
 
 
 def _speed_features(U: np.ndarray, centers: np.ndarray, radius: float) -> np.ndarray:
