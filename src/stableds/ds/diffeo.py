@@ -35,14 +35,15 @@ from ..math.diffeo import (
     coupling_forward,
     coupling_structure_error,
     cover_centers,
+    distance_multiplier,
     fit_couplings,
     fit_speed,
     inverse_lipschitz_bound,
+    latent_pullback,
     layer_tables,
     line_targets,
     point_field,
     point_velocity,
-    pullback_velocity,
     random_couplings,
     resampled_paths,
     speed_field,
@@ -55,7 +56,7 @@ __all__ = ["DiffeoDS", "PATH_SPREAD", "POINT_BATCH"]
 
 #: ``predict`` evaluates batches of at most this many points one point at a time
 #: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
-#: batch path); larger batches go through the vectorized :func:`pullback_velocity`.
+#: batch path); larger batches go through the vectorized batch path.
 POINT_BATCH = 4
 
 #: ``paths="auto"`` unrolls each demo on its own line when one strays farther than this
@@ -63,6 +64,18 @@ POINT_BATCH = 4
 #: their durations): demos of different shapes, or from far-apart starts (on LASA the
 #: single-pattern shapes spread 0.07-0.36, the Multi_Models sets 0.43-0.52, thesis3d 0.48).
 PATH_SPREAD = 0.4
+
+#: The speed factor's bumps of radius r cover the data at spacing SPEED_SPACING · r.
+SPEED_SPACING = 0.3
+
+
+def _check_radii(value: Any) -> tuple[float, ...]:
+    """``speed_radius`` as a non-empty tuple of positive floats."""
+    values = (value,) if np.ndim(value) == 0 else tuple(value)
+    if not values:
+        raise ValueError("speed_radius must be a positive number or a non-empty sequence of "
+                         "them; got an empty sequence.")
+    return tuple(check_positive_float(v, "speed_radius") for v in values)
 
 
 class DiffeoDS(DynamicalSystem):
@@ -88,9 +101,18 @@ class DiffeoDS(DynamicalSystem):
         L-BFGS iterations of the matching.
     ridge : float, default 1e-4
         Penalty on the squared feature weights of the matching.
-    speed_radius : float, default 0.1
-        Radius of the speed factor's bumps, in units of ℓ.
-    speed_ridge : float, default 1e-3
+    speed_model : {"distance", "ratio"}, default "distance"
+        How the speed factor s = s_floor + e^σ μ scales the unit field −a J_φ⁻¹(φ(u) − z*):
+        ``"distance"``: μ = ‖φ(u) − z*‖ / ‖J_φ⁻¹(φ(u) − z*)‖, so the free part of the speed
+        is ℓa e^σ ‖φ(u) − z*‖, set by σ and the latent distance to the target (the remaining
+        arc length along the unrolled path) rather than by the stretching of J_φ⁻¹, which
+        varies fast off the demonstrations; ``"ratio"``: μ = 1 (model files written before
+        this setting existed load with it).
+    speed_radius : float or sequence of float, default (0.5, 0.15)
+        Radii of the speed factor's bumps, in units of ℓ: one set of bumps per radius, each
+        covering the data at spacing ``SPEED_SPACING`` × its radius (coarse bumps carry the
+        speed to nearby paths, fine ones follow it along the demonstrations).
+    speed_ridge : float, default 1e-2
     rate : float or "auto", default "auto"
         Guaranteed rate λ (1/time) of V̇ ≤ −λV. ``"auto"``:
         :func:`~stableds.ds.base.duration_margin` (0.3 / the longest demo's duration, the
@@ -110,7 +132,8 @@ class DiffeoDS(DynamicalSystem):
         a, the latent system's gain (1 / the longest demo's duration).
     speed_centers_ : ndarray (P, d)
         Bump centres of s, in normalized coordinates.
-    speed_radius_ : float
+    speed_radius_ : ndarray (P,) or float
+        Radius of each bump (one float in files written before per-bump radii).
     speed_weights_ : ndarray (P,)
     speed_offset_ : float
         η and σ₀ of σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r).
@@ -123,6 +146,7 @@ class DiffeoDS(DynamicalSystem):
     """
 
     _needs_paths: ClassVar[bool] = True
+    _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio"}
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
@@ -131,7 +155,9 @@ class DiffeoDS(DynamicalSystem):
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
                  ridge: float = 1e-4,
-                 speed_radius: float = 0.1, speed_ridge: float = 1e-3,
+                 speed_model: str = "distance",
+                 speed_radius: float | tuple[float, ...] = (0.5, 0.15),
+                 speed_ridge: float = 1e-2,
                  rate: float | str = "auto", random_state: int | None = 0) -> None:
         self.n_layers = n_layers
         self.n_features = n_features
@@ -140,6 +166,7 @@ class DiffeoDS(DynamicalSystem):
         self.n_path_points = n_path_points
         self.max_iter = max_iter
         self.ridge = ridge
+        self.speed_model = speed_model
         self.speed_radius = speed_radius
         self.speed_ridge = speed_ridge
         self.rate = rate
@@ -161,7 +188,8 @@ class DiffeoDS(DynamicalSystem):
         max_iter = check_positive_int(self.max_iter, "max_iter")
         bandwidth = check_positive_float(self.bandwidth, "bandwidth")
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
-        radius = check_positive_float(self.speed_radius, "speed_radius")
+        speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
+        radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
         if isinstance(self.rate, str):
             check_option(self.rate, "rate", ("auto",))
@@ -194,14 +222,18 @@ class DiffeoDS(DynamicalSystem):
         gain = 1.0 / T
         U = (X - attractor) / scale
         z_star = coupling_forward(np.zeros((1, d)), maps)[0][0]
-        unit = pullback_velocity(U, maps, z_star, gain) * scale
-        speed, unit_speed = np.linalg.norm(X_dot, axis=1), np.linalg.norm(unit, axis=1)
-        moving = (speed > 1e-3 * speed.max()) & (unit_speed > 0)
-        ratio = speed[moving] / unit_speed[moving]
-        centers = cover_centers(U[moving], 0.5 * radius)
+        E, W = latent_pullback(U, maps, z_star)
+        unit = -gain * scale * W                       # the field at s = 1
+        unit2 = np.einsum("nd,nd->n", unit, unit)
+        ok = unit2 > 0
+        wanted = np.einsum("nd,nd->n", unit[ok], X_dot[ok]) / unit2[ok]
+        mu = distance_multiplier(E[ok], W[ok]) if speed_model == "distance" else None
+        covers = [cover_centers(U[ok], SPEED_SPACING * r) for r in radii]
+        centers = np.vstack(covers)
+        radius = np.concatenate([np.full(len(c), r) for c, r in zip(covers, radii, strict=True)])
         floor = (1.0 + 1e-9) * margin / (2.0 * gain)
-        eta, offset = fit_speed(U[moving], ratio, centers, radius, ridge=speed_ridge,
-                                weights=speed[moving] ** 2, floor=floor)
+        eta, offset = fit_speed(U[ok], wanted, centers, radius, ridge=speed_ridge,
+                                weights=unit2[ok], floor=floor, multiplier=mu)
         self.attractor_ = np.asarray(attractor, dtype=float)
         self.scale_ = scale
         self.conditioners_ = np.asarray(maps.conditioners, dtype=float)
@@ -210,7 +242,7 @@ class DiffeoDS(DynamicalSystem):
         self.weights_ = maps.weights
         self.gain_ = float(gain)
         self.speed_centers_ = centers
-        self.speed_radius_ = float(radius)
+        self.speed_radius_ = radius
         self.speed_weights_ = eta
         self.speed_offset_ = float(offset)
         self.speed_floor_ = float(floor)
@@ -230,9 +262,20 @@ class DiffeoDS(DynamicalSystem):
         self._cached_maps = layer_tables(self._maps())
         d = len(self.attractor_)
         self._latent_target = coupling_forward(np.zeros((1, d)), self._cached_maps)[0][0]
+        self._radii = np.broadcast_to(np.asarray(self.speed_radius_, dtype=float),
+                                      (len(self.speed_centers_),))
         self._point_field = point_field(
-            self._maps(), self._latent_target, self.gain_, self.speed_centers_,
-            self.speed_radius_, self.speed_weights_, self.speed_offset_, self.speed_floor_)
+            self._maps(), self._latent_target, self.gain_, self.speed_centers_, self._radii,
+            self.speed_weights_, self.speed_offset_, self.speed_floor_,
+            distance=self.speed_model == "distance")
+
+    def _field(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """s(u) (n,) and J_φ⁻¹(φ(u) − z*) (n, d) at normalized points (n, d)."""
+        E, W = latent_pullback(U, self._cached_maps, self._latent_target)
+        mu = distance_multiplier(E, W) if self.speed_model == "distance" else None
+        s = speed_field(U, self.speed_centers_, self._radii, self.speed_weights_,
+                        self.speed_offset_, self.speed_floor_, mu)
+        return s, W
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
@@ -242,11 +285,8 @@ class DiffeoDS(DynamicalSystem):
                 for x in X.tolist()]).reshape(X.shape)
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
-            U = (X[start:start + CHUNK] - self.attractor_) / self.scale_
-            s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
-                            self.speed_offset_, self.speed_floor_)
-            out[start:start + CHUNK] = self.scale_ * pullback_velocity(
-                U, self._cached_maps, self._latent_target, self.gain_, s)
+            s, W = self._field((X[start:start + CHUNK] - self.attractor_) / self.scale_)
+            out[start:start + CHUNK] = (-self.gain_ * self.scale_) * s[:, None] * W
         return out
 
     def latent(self, X: Any) -> np.ndarray:
@@ -271,9 +311,7 @@ class DiffeoDS(DynamicalSystem):
         return np.einsum("nd,nd->n", E, E)
 
     def _lyapunov_rate(self, X: np.ndarray) -> np.ndarray:
-        U = (X - self.attractor_) / self.scale_
-        s = speed_field(U, self.speed_centers_, self.speed_radius_, self.speed_weights_,
-                        self.speed_offset_, self.speed_floor_)
+        s, _ = self._field((X - self.attractor_) / self.scale_)
         return -2.0 * self.gain_ * s * self._lyapunov_value(X)
 
     # -- certificate -------------------------------------------------------------------------
@@ -283,8 +321,9 @@ class DiffeoDS(DynamicalSystem):
         Holds when the stored layers are coupling layers (triangular, so φ is a global
         diffeomorphism with det J_φ = 1), the latent gain a and the scale ℓ are positive,
         and the rate λ = 2a s_min is at least ``margin_``, s_min the certain lower bound
-        of s = s_floor + exp(σ) (:func:`~stableds.math.diffeo.speed_lower_bound`: s_floor plus
-        exp of σ's neighbour-sum bound, so at least the stored floor whatever η and σ₀).
+        of s = s_floor + exp(σ) μ (:func:`~stableds.math.diffeo.speed_lower_bound`: s_floor plus
+        exp of σ's neighbour-sum bound times μ's bound 1 / Lip(φ⁻¹) (1 with
+        ``speed_model="ratio"``), so at least the stored floor whatever η and σ₀).
         ``min_eig_P`` is c = 1/(ℓ Lip(φ⁻¹))², with V ≥ c‖x − x*‖².
         """
         check_is_fitted(self, self._state_attributes)
@@ -292,16 +331,20 @@ class DiffeoDS(DynamicalSystem):
         structure = coupling_structure_error(self._maps())
         if structure is not None:
             why.append(structure)
-        if not (self.gain_ > 0 and self.scale_ > 0 and self.speed_radius_ > 0):
+        radii = np.asarray(self.speed_radius_, dtype=float)
+        if not (self.gain_ > 0 and self.scale_ > 0 and np.all(radii > 0)):
             why.append(f"gain a = {self.gain_:.3g}, scale ℓ = {self.scale_:.3g} and speed "
-                       f"radius {self.speed_radius_:.3g} must be positive")
-        s_min = speed_lower_bound(self.speed_centers_, self.speed_radius_,
-                                  self.speed_weights_, self.speed_offset_, self.speed_floor_)
+                       f"radii (smallest {radii.min(initial=np.inf):.3g}) must be positive")
+        lip = inverse_lipschitz_bound(self._maps()) if structure is None else float("inf")
+        # μ = ‖E‖ / ‖J⁻¹E‖ ≥ 1 / ‖J_φ⁻¹‖ ≥ 1 / Lip(φ⁻¹)
+        mu_min = 1.0 if self.speed_model == "ratio" else (
+            1.0 / lip if np.isfinite(lip) and lip > 0 else 0.0)
+        s_min = speed_lower_bound(self.speed_centers_, self._radii, self.speed_weights_,
+                                  self.speed_offset_, self.speed_floor_, mu_min)
         rate = 2.0 * self.gain_ * s_min if not why else float("nan")
         if not why and not rate >= self.margin_ * (1.0 - 1e-9):
             why.append(f"the guaranteed rate 2a·s_min = {rate:.4g} is below the required "
                        f"{self.margin_:.4g} 1/s")
-        lip = inverse_lipschitz_bound(self._maps()) if structure is None else float("inf")
         c = 1.0 / (self.scale_ * lip) ** 2 if np.isfinite(lip) and self.scale_ > 0 else 0.0
         lyap = "V(x) = ‖φ((x - x*)/ℓ) - φ(0)‖²"
         holds = not why
@@ -332,8 +375,11 @@ class DiffeoDS(DynamicalSystem):
         P = state_array(self, "speed_centers_", ndim=2).shape[0]
         state_array(self, "speed_centers_", shape=(P, d))
         state_array(self, "speed_weights_", shape=(P,))
-        for name in ("scale_", "gain_", "speed_radius_", "speed_offset_", "speed_floor_",
-                     "margin_"):
+        if np.ndim(self.speed_radius_) == 0:     # files written before per-bump radii
+            self.speed_radius_ = float(state_array(self, "speed_radius_", shape=()))
+        else:
+            state_array(self, "speed_radius_", shape=(P,))
+        for name in ("scale_", "gain_", "speed_offset_", "speed_floor_", "margin_"):
             setattr(self, name, float(state_array(self, name, shape=())))
         error = coupling_structure_error(self._maps_unchecked())
         if error is not None:

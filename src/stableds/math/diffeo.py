@@ -68,6 +68,8 @@ __all__ = [
     "inverse_lipschitz_bound",
     "matching_loss",
     "fit_couplings",
+    "latent_pullback",
+    "distance_multiplier",
     "pullback_velocity",
     "PointField",
     "point_field",
@@ -281,6 +283,32 @@ def fit_couplings(U: np.ndarray, targets: np.ndarray, maps: CouplingMaps, *, rid
     return fitted, {"loss": float(res.fun), "n_iter": int(res.nit), "status": str(res.message)}
 
 
+def latent_pullback(U: np.ndarray, maps: CouplingMaps | list, latent_target: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """E = φ(u) − z* and W = J_φ(u)⁻¹ E for normalized points (n, d); each (n, d).
+
+    The pulled-back field is u̇ = −a s(u) W (:func:`pullback_velocity`).
+    """
+    Z, J = coupling_forward(U, maps, jacobian=True)
+    E = Z - latent_target
+    return E, np.linalg.solve(J, E[:, :, None])[:, :, 0]
+
+
+def distance_multiplier(E: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """μ = ‖E‖ / ‖W‖ (n,), 1 where E = 0 (the attractor).
+
+    With the speed factor s = s_floor + e^σ μ the field's speed is ℓa(s_floor‖W‖ + e^σ‖E‖):
+    its free part is set by σ and the latent distance ‖φ(u) − z*‖ (the remaining arc length
+    along the unrolled path), not by how much J_φ⁻¹ stretches (which varies quickly off the
+    demonstrations and does not carry over to nearby paths). μ ≥ 1/‖J_φ⁻¹‖ ≥ 1/Lip(φ⁻¹).
+    """
+    e = np.sqrt(np.einsum("nd,nd->n", E, E))
+    w = np.sqrt(np.einsum("nd,nd->n", W, W))
+    out = np.ones(len(e))
+    np.divide(e, w, out=out, where=w > 0)
+    return out
+
+
 def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: np.ndarray,
                       gain: float, speed: np.ndarray | None = None) -> np.ndarray:
     """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) for normalized points (n, d).
@@ -296,11 +324,11 @@ def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: n
     speed : ndarray (n,), optional
         s(u) > 0 at the points (:func:`speed_field`); 1 when omitted.
     """
-    Z, J = coupling_forward(U, maps, jacobian=True)
-    g = -gain * (Z - latent_target)
+    _, W = latent_pullback(U, maps, latent_target)
+    W *= -gain
     if speed is not None:
-        g *= speed[:, None]
-    return np.linalg.solve(J, g[:, :, None])[:, :, 0]
+        W *= speed[:, None]
+    return W
 
 
 @dataclass(frozen=True)
@@ -318,23 +346,27 @@ class PointField:
     gain : float
     center_columns : tuple of ndarray (P,)
         The speed factor's bump centres, one contiguous array per coordinate.
-    radius, offset, floor : float
+    radii : ndarray (P,)
     weights : ndarray (P,)
+    offset, floor : float
+    distance : bool
+        Whether s carries the multiplier μ of :func:`distance_multiplier`.
     """
 
     layers: tuple
     latent_target: tuple
     gain: float
     center_columns: tuple
-    radius: float
+    radii: np.ndarray
     weights: np.ndarray
     offset: float
     floor: float
+    distance: bool
 
 
 def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
-                centers: np.ndarray, radius: float, weights: np.ndarray, offset: float,
-                floor: float = 0.0) -> PointField:
+                centers: np.ndarray, radius: float | np.ndarray, weights: np.ndarray,
+                offset: float, floor: float = 0.0, *, distance: bool = False) -> PointField:
     """Precompute :class:`PointField` from φ's layers and the speed factor's parameters."""
     M = maps.frequencies.shape[1] if maps.frequencies.ndim == 2 else 1
     d = maps.weights.shape[2]
@@ -352,17 +384,18 @@ def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
     return PointField(layers=tuple(layers),
                       latent_target=tuple(float(v) for v in latent_target), gain=float(gain),
                       center_columns=tuple(C[:, j].copy() for j in range(d)),
-                      radius=float(radius), weights=np.asarray(weights, dtype=float),
-                      offset=float(offset), floor=float(floor))
+                      radii=np.broadcast_to(np.asarray(radius, dtype=float), (len(C),)).copy(),
+                      weights=np.asarray(weights, dtype=float), offset=float(offset),
+                      floor=float(floor), distance=bool(distance))
 
 
 def point_velocity(field: PointField, u: list[float]) -> list[float]:
-    """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) at one normalized point, as a list of d floats.
+    """u̇ = −a s(u) J_φ(u)⁻¹ (φ(u) − z*) at one normalized point, as a list of d floats.
 
     The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
     rounding), computed without forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and
-    since t_l' has a zero k-th entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ g is g with
-    v ← v − t_l' v_k applied for l = L, …, 1. One sine call and two small products per layer,
+    since t_l' has a zero k-th entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ E is E with
+    w ← w − t_l' w_k applied for l = L, …, 1. One sine call and two small products per layer,
     the rest in Python floats (numpy's per-call cost dominates for one point); the speed
     factor sums only the bumps whose ball contains u.
 
@@ -384,7 +417,13 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
         for j in others:
             y[j] += r[j]
         slopes.append(r)
-    # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r)), bumps containing u only
+    e = [yj - zj for yj, zj in zip(y, field.latent_target, strict=True)]
+    w = list(e)
+    for (k, others, _, _), r in zip(reversed(field.layers), reversed(slopes), strict=True):
+        wk = w[k]
+        for j in others:
+            w[j] -= r[d + j] * wk
+    # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ, bumps containing u only
     d2 = None
     for column, uj in zip(field.center_columns, u, strict=True):
         diff = column - uj
@@ -395,110 +434,119 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
             d2 += diff
     sigma = field.offset
     if d2 is not None:
-        R = field.radius
+        R = field.radii
         eta = field.weights
         for i in np.flatnonzero(d2 < R * R).tolist():
-            q = math.sqrt(d2[i]) / R
+            q = math.sqrt(d2[i]) / R[i]
             t = 1.0 - q
             t2 = t * t
             sigma += float(eta[i]) * (t2 * t2 * (4.0 * q + 1.0))
-    c = -field.gain * (field.floor + math.exp(sigma))
-    v = [c * (yj - zj) for yj, zj in zip(y, field.latent_target, strict=True)]
-    for (k, others, _, _), r in zip(reversed(field.layers), reversed(slopes), strict=True):
-        vk = v[k]
-        for j in others:
-            v[j] -= r[d + j] * vk
-    return v
+    mu = 1.0
+    if field.distance:
+        nw = math.sqrt(sum(v * v for v in w))
+        if nw > 0:
+            mu = math.sqrt(sum(v * v for v in e)) / nw
+    c = -field.gain * (field.floor + math.exp(sigma) * mu)
+    return [c * v for v in w]
 
 
-def _speed_features(U: np.ndarray, centers: np.ndarray, radius: float) -> np.ndarray:
+def _speed_features(U: np.ndarray, centers: np.ndarray, radius: float | np.ndarray
+                    ) -> np.ndarray:
     diff = U[:, None, :] - centers[None, :, :]
     return wendland(np.sqrt(np.einsum("nmd,nmd->nm", diff, diff)) / radius)
 
 
-def speed_field(U: np.ndarray, centers: np.ndarray, radius: float, weights: np.ndarray,
-                offset: float, floor: float = 0.0) -> np.ndarray:
-    """s(u) = s_floor + exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r)) for points (n, d), shape (n,).
+def speed_field(U: np.ndarray, centers: np.ndarray, radius: float | np.ndarray,
+                weights: np.ndarray, offset: float, floor: float = 0.0,
+                multiplier: np.ndarray | None = None) -> np.ndarray:
+    """s(u) = s_floor + exp(σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r_j)) μ(u) for points (n, d), shape (n,).
 
-    A positive scalar factor changes how fast the trajectories are run through, not where
-    they go, and keeps V̇ = −2a s(u) V ≤ −2a s_min V (:func:`speed_lower_bound`).
+    ``radius`` is one r for every bump or one per bump (P,); ``multiplier`` is μ at the
+    points (:func:`distance_multiplier`), 1 when omitted. A positive scalar factor changes how
+    fast the trajectories are run through, not where they go, and keeps V̇ = −2a s(u) V ≤
+    −2a s_min V (:func:`speed_lower_bound`).
     """
-    return floor + np.exp(offset + _speed_features(U, centers, radius) @ weights)
+    e = np.exp(offset + _speed_features(U, centers, radius) @ weights)
+    if multiplier is not None:
+        e *= multiplier
+    return floor + e
 
 
-def speed_lower_bound(centers: np.ndarray, radius: float, weights: np.ndarray,
-                      offset: float, floor: float = 0.0) -> float:
+def speed_lower_bound(centers: np.ndarray, radius: float | np.ndarray, weights: np.ndarray,
+                      offset: float, floor: float = 0.0, multiplier_min: float = 1.0) -> float:
     """A certain lower bound of :func:`speed_field` over ℝᵈ, at least ``floor``.
 
     At any u only the bumps whose ball contains u contribute, and each of them meets the ball
-    of any one of them, m; since 0 ≤ ρ ≤ 1, Σ_j η_j ρ_j(u) ≥ min_m Σ_{j : ball j meets
-    ball m} min(η_j, 0); outside every ball the sum is 0. The bound is s_floor plus exp of
-    σ₀ plus that sum (exp is increasing, and positive, so s ≥ s_floor holds exactly).
+    of any one of them, m (‖p_j − p_m‖ < r_j + r_m); since 0 ≤ ρ ≤ 1, Σ_j η_j ρ_j(u) ≥
+    min_m Σ_{j : ball j meets ball m} min(η_j, 0); outside every ball the sum is 0. The
+    bound is s_floor plus exp of σ₀ plus that sum, times ``multiplier_min`` ≤ μ (exp is
+    increasing, and positive, so s ≥ s_floor holds exactly).
     """
     eta = np.asarray(weights, dtype=float)
     if len(eta) == 0:
-        return float(floor + np.exp(offset))
+        return float(floor + np.exp(offset) * multiplier_min)
     C = np.asarray(centers, dtype=float)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), (len(C),))
     dist = np.linalg.norm(C[:, None, :] - C[None, :, :], axis=2)
-    neg = (dist < 2.0 * radius) @ np.minimum(eta, 0.0)
-    return float(floor + np.exp(offset + min(0.0, float(neg.min()))))
+    neg = (dist < r[:, None] + r[None, :]) @ np.minimum(eta, 0.0)
+    return float(floor + np.exp(offset + min(0.0, float(neg.min()))) * multiplier_min)
 
 
-def fit_speed(U: np.ndarray, ratio: np.ndarray, centers: np.ndarray, radius: float, *,
-              ridge: float, weights: np.ndarray | None = None, floor: float = 0.0,
-              max_iter: int = 200) -> tuple[np.ndarray, float]:
-    """Weights η (M,) and offset σ₀ of s = floor + exp(σ₀ + F η) fitted to log s(u_n) ≈
-    log ratio_n by weighted penalized least squares.
+def fit_speed(U: np.ndarray, target: np.ndarray, centers: np.ndarray,
+              radius: float | np.ndarray, *, ridge: float, weights: np.ndarray | None = None,
+              floor: float = 0.0, multiplier: np.ndarray | None = None, max_iter: int = 300
+              ) -> tuple[np.ndarray, float]:
+    """Weights η (P,) and offset σ₀ of s = floor + exp(σ₀ + F η) μ fitted to s(u_n) ≈ target_n.
 
-    With ``weights`` w_n = ‖ẋ_n‖², the squared log error approximates the squared velocity
-    error (‖ẋ‖ Δlog s), so the fast parts of the demonstrations count most.
-
-    ``floor`` = 0: one weighted ridge solve of σ against log ratio (exact). ``floor`` > 0: that
-    solve against log max(ratio − floor, ratio / 20) starts L-BFGS-B (scipy, analytic
-    gradient) on Σ w_n (log(floor + e^{σ_n}) − log ratio_n)² + penalty; where the wanted
-    speed is below the floor, s tends to the floor. The floor holds whatever η and σ₀
+    Minimizes Σ w_n (s(u_n) − target_n)² / Σ w_n target_n² + ridge' ‖η‖² by L-BFGS-B (scipy,
+    analytic gradient), started from the weighted ridge solve of σ against
+    log(max(target − floor, target / 20) / μ). With target_n = ûₙ·ẋₙ / ‖ûₙ‖² and w_n = ‖ûₙ‖²
+    (û the field at s = 1) the loss is the squared velocity error along the field's
+    direction, so the fit minimizes the velocity RMSE itself; where the wanted speed is
+    below the floor, s tends to the floor. The floor holds whatever η and σ₀
     (:func:`speed_lower_bound`), so nothing is shrunk to meet it.
 
     Parameters
     ----------
     U : ndarray (N, d)
-    ratio : ndarray (N,), > 0
-        Wanted speed factor at each point (demonstrated speed over the unit-speed model's).
-    centers : ndarray (M, d)
-    radius : float
+    target : ndarray (N,)
+        Wanted speed factor at each point.
+    centers : ndarray (P, d)
+    radius : float or ndarray (P,)
     ridge : float
         Penalty on ‖η‖² relative to the mean squared (centred) feature.
     weights : ndarray (N,), optional
         Non-negative sample weights (uniform when omitted).
     floor : float, default 0
         s_floor ≥ 0.
-    max_iter : int, default 200
-        L-BFGS-B iterations when ``floor`` > 0.
+    multiplier : ndarray (N,), optional
+        μ > 0 at the points (:func:`distance_multiplier`); 1 when omitted.
+    max_iter : int, default 300
+        L-BFGS-B iterations.
     """
-    F = _speed_features(U, centers, radius)
-    y = np.log(ratio)
-    w = np.ones(len(y)) if weights is None else np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    mu = w @ F
-    Fc = F - mu
-    G = Fc.T @ (w[:, None] * Fc)
-    lam = ridge * max(float(np.trace(G)) / max(len(G), 1), 1e-12)
-    y0 = np.log(np.maximum(ratio - floor, ratio / 20.0)) if floor > 0 else y
-    ym = float(w @ y0)
-    eta = np.linalg.solve(G + lam * np.eye(len(G)), Fc.T @ (w * (y0 - ym)))
-    offset = float(ym - mu @ eta)
-    if floor <= 0:
-        return eta, offset
     from scipy.optimize import minimize
 
-    log_floor = float(np.log(floor))
+    F = _speed_features(U, centers, radius)
+    r = np.asarray(target, dtype=float)
+    mu = np.ones(len(r)) if multiplier is None else np.asarray(multiplier, dtype=float)
+    w = np.ones(len(r)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    mean = w @ F
+    Fc = F - mean
+    G = Fc.T @ (w[:, None] * Fc)
+    lam = ridge * max(float(np.trace(G)) / max(len(G), 1), 1e-12)
+    tiny = 1e-9 * max(float(np.max(np.abs(r))), 1e-300)
+    y0 = np.log((np.maximum(r - floor, np.abs(r) / 20.0) + tiny) / mu)
+    ym = float(w @ y0)
+    eta = np.linalg.solve(G + lam * np.eye(len(G)), Fc.T @ (w * (y0 - ym)))
+    offset = float(ym - mean @ eta)
+    scale = float(w @ (r * r)) or 1.0
 
     def fun(p: np.ndarray) -> tuple[float, np.ndarray]:
-        h = p[0] + F @ p[1:]
-        ls = np.logaddexp(log_floor, h)          # log(floor + e^h)
-        r = ls - y
-        g = w * r * np.exp(h - ls)               # d/dh of ½ w r², times e^h / (floor + e^h)
-        loss = 0.5 * float(w @ (r * r)) + 0.5 * lam * float(p[1:] @ p[1:])
+        e = np.exp(p[0] + F @ p[1:]) * mu
+        res = floor + e - r
+        g = w * res * e / scale                   # d/dh of ½ w res² / scale, h = σ
+        loss = 0.5 * float(w @ (res * res)) / scale + 0.5 * lam * float(p[1:] @ p[1:])
         return loss, np.concatenate([[g.sum()], F.T @ g + lam * p[1:]])
 
     res = minimize(fun, np.concatenate([[offset], eta]), jac=True, method="L-BFGS-B",
