@@ -281,3 +281,29 @@ def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
     batch = model.predict(X)
     assert np.allclose(fast, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
     assert model.predict(X[0]).shape == (2,)
+
+
+def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
+    # Files written before `speed_model` (and per-bump radii) hold one scalar radius and no
+    # speed_model setting: they load as speed_model="ratio" (s = s_floor + e^σ) and give the
+    # field they were written with.
+    demos = _turning_demos()
+    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1).fit(demos)
+    path = tmp_path / "old.json"
+    save(old, path)
+    doc = json.loads(path.read_text())
+    del doc["params"]["speed_model"]
+    doc["params"]["speed_radius"] = 0.1
+    doc["state"]["speed_radius_"] = 0.1
+    path.write_text(json.dumps(doc))
+    back = load(path)
+    assert back.speed_model == "ratio" and back.speed_radius_ == 0.1
+    X = np.random.default_rng(5).normal(size=(30, 2)) * 8
+    assert np.allclose(back.predict(X), old.predict(X), rtol=1e-12, atol=1e-12)
+    assert back.stability_certificate().holds
+    new = DiffeoDS(**SMALL).fit(demos)
+    assert new.speed_model == "distance" and not np.allclose(new.predict(X), old.predict(X))
+    with pytest.raises(ValueError, match="speed_model must be one of 'distance', 'ratio'"):
+        DiffeoDS(speed_model="log").fit(demos)
+    with pytest.raises(ValueError, match="speed_radius must be a finite number > 0"):
+        DiffeoDS(speed_radius=(0.5, -1.0)).fit(demos)
