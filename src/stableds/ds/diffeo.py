@@ -280,9 +280,10 @@ class DiffeoDS(DynamicalSystem):
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
             att, scale, field = self.attractor_.tolist(), self.scale_, self._point_field
-            return np.array([[scale * v for v in point_velocity(
-                field, [(xi - ai) / scale for xi, ai in zip(x, att, strict=True)])]
-                for x in X.tolist()]).reshape(X.shape)
+            out = np.array([point_velocity(field, [(xi - ai) / scale for xi, ai in zip(
+                x, att, strict=True)]) for x in X.tolist()]).reshape(X.shape)
+            out *= scale
+            return out
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
             s, W = self._field((X[start:start + CHUNK] - self.attractor_) / self.scale_)

@@ -351,6 +351,8 @@ class PointField:
     offset, floor : float
     distance : bool
         Whether s carries the multiplier μ of :func:`distance_multiplier`.
+    inverse_radii : ndarray (P,)
+        1 / radii.
     """
 
     layers: tuple
@@ -362,6 +364,7 @@ class PointField:
     offset: float
     floor: float
     distance: bool
+    inverse_radii: np.ndarray
 
 
 def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
@@ -381,12 +384,12 @@ def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
         W[M:, d:] = -c0 * omega[:, None] * theta
         layers.append((int(k), tuple(j for j in range(d) if j != int(k)), A, W))
     C = np.asarray(centers, dtype=float).reshape(-1, d)
+    radii = np.broadcast_to(np.asarray(radius, dtype=float), (len(C),)).copy()
     return PointField(layers=tuple(layers),
                       latent_target=tuple(float(v) for v in latent_target), gain=float(gain),
-                      center_columns=tuple(C[:, j].copy() for j in range(d)),
-                      radii=np.broadcast_to(np.asarray(radius, dtype=float), (len(C),)).copy(),
+                      center_columns=tuple(C[:, j].copy() for j in range(d)), radii=radii,
                       weights=np.asarray(weights, dtype=float), offset=float(offset),
-                      floor=float(floor), distance=bool(distance))
+                      floor=float(floor), distance=bool(distance), inverse_radii=1.0 / radii)
 
 
 def point_velocity(field: PointField, u: list[float]) -> list[float]:
@@ -396,8 +399,7 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
     rounding), computed without forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and
     since t_l' has a zero k-th entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ E is E with
     w ← w − t_l' w_k applied for l = L, …, 1. One sine call and two small products per layer,
-    the rest in Python floats (numpy's per-call cost dominates for one point); the speed
-    factor sums only the bumps whose ball contains u.
+    the rest in Python floats (numpy's per-call cost dominates for one point).
 
     Parameters
     ----------
@@ -423,24 +425,27 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
         wk = w[k]
         for j in others:
             w[j] -= r[d + j] * wk
-    # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ, bumps containing u only
-    d2 = None
-    for column, uj in zip(field.center_columns, u, strict=True):
-        diff = column - uj
-        diff *= diff
-        if d2 is None:
-            d2 = diff
-        else:
-            d2 += diff
+    # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ
     sigma = field.offset
-    if d2 is not None:
-        R = field.radii
-        eta = field.weights
-        for i in np.flatnonzero(d2 < R * R).tolist():
-            q = math.sqrt(d2[i]) / R[i]
-            t = 1.0 - q
-            t2 = t * t
-            sigma += float(eta[i]) * (t2 * t2 * (4.0 * q + 1.0))
+    if len(field.weights):
+        d2 = None
+        for column, uj in zip(field.center_columns, u, strict=True):
+            diff = column - uj
+            diff *= diff
+            if d2 is None:
+                d2 = diff
+            else:
+                d2 += diff
+        q = np.sqrt(d2, out=d2)
+        q *= field.inverse_radii
+        np.minimum(q, 1.0, out=q)                # ρ = (1 − q)⁴ (4q + 1), 0 for q ≥ 1
+        t = 1.0 - q
+        t *= t
+        t *= t
+        q *= 4.0
+        q += 1.0
+        t *= q
+        sigma += float(t.dot(field.weights))
     mu = 1.0
     if field.distance:
         nw = math.sqrt(sum(v * v for v in w))
