@@ -1,9 +1,10 @@
 """A stable DS through a learned diffeomorphism: a straight-line latent system pulled back.
 
 f(x) = ℓ s(u) J_φ(u)⁻¹ (−a (φ(u) − φ(0))), u = (x − x*)/ℓ, with φ a composition of additive
-coupling layers (a global diffeomorphism of ℝᵈ by construction) and s = s_floor + exp(σ(u)) a
-speed factor whose floor s_floor > 0 is stored on its own (the certified rate 2a·s_floor
-costs nothing elsewhere of the speed profile);
+coupling layers (a global diffeomorphism of ℝᵈ by construction) and s = s_floor + exp(σ(u)) μ(u)
+a speed factor whose floor s_floor > 0 is stored on its own (the certified rate 2a·s_floor
+costs nothing elsewhere of the speed profile) and whose free part sets the speed from σ and
+the latent distance to the target (μ, ``speed_model="distance"``);
 the construction, the Lyapunov function V(x) = ‖φ(u) − φ(0)‖² and the matching are described
 in :mod:`stableds.math.diffeo` (Perrin & Schlehuber-Caissier 2016, "Fast diffeomorphic
 matching to learn globally asymptotically stable nonlinear dynamical systems"; Rana et al.

@@ -23,17 +23,22 @@ parameters have this structure (the k-th column of every θ_l is zero, all finit
 The dynamical system
 --------------------
 f(x) = ℓ s(u) J_φ(u)⁻¹ g(φ(u)), g(z) = −a (z − z*), z* = φ(0), a > 0, and a speed factor
-s(u) = s_floor + exp(σ(u)) > 0, σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r), s_floor ≥ 0 a stored
-constant (ρ Wendland's compactly supported C² function,
-Wendland 1995, "Piecewise polynomial, positive definite and compactly supported radial
-functions of minimal degree", Advances in Computational Mathematics). The trajectories of f
+s(u) = s_floor + exp(σ(u)) μ(u) > 0, σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r_j), s_floor ≥ 0 a
+stored constant, μ(u) = ‖φ(u) − z*‖ / ‖J_φ(u)⁻¹(φ(u) − z*)‖ (:func:`distance_multiplier`;
+μ ≡ 1 in the former "ratio" form) and ρ Wendland's compactly supported C² function
+(Wendland 1995, "Piecewise polynomial, positive definite and compactly supported radial
+functions of minimal degree", Advances in Computational Mathematics). With μ the speed is
+ℓa(s_floor ‖J_φ⁻¹E‖ + e^σ ‖E‖), E = φ(u) − z*: its free part is set by σ and the latent
+distance to the target (the remaining arc length along the unrolled path), not by the
+stretching of J_φ⁻¹, which varies fast off the demonstrations. The trajectories of f
 are φ⁻¹ of the straight lines of g to z*, run through at the speed set by s. V(x) =
 ‖φ(u) − z*‖² is a Lyapunov function with V̇ = 2(z − z*)ᵀ J_φ u̇ = −2a s(u) V ≤ −λ V,
 λ = 2a s_min, s_min a certain lower bound of s (:func:`speed_lower_bound`, at least s_floor
-since exp(σ) > 0 whatever σ: the floor is a parameter of its own, so meeting it constrains
+since exp(σ) μ > 0 whatever σ: the floor is a parameter of its own, so meeting it constrains
 nothing else of the speed profile); V is radially
 unbounded since ‖u‖ ≤ Lip(φ⁻¹)‖φ(u) − z*‖, so x* is globally exponentially stable and
 V ≥ ‖x − x*‖² / (ℓ Lip(φ⁻¹))² (the constant :func:`distance_constant` used by the time bound).
+f is C^∞ away from x* and Lipschitz at x* (μ depends on the direction of approach there).
 
 Matching
 --------
@@ -43,7 +48,7 @@ theirs: the demonstrations' mean path is matched onto a straight line ending at 
 attractor, each point at its remaining arc length (:func:`line_targets`, an isometric
 unrolling, so φ need not stretch the curve), by L-BFGS on the squared distance with the
 analytic gradient of :func:`matching_loss`; then σ is fitted by penalized least squares of
-the log speed ratio, log(s_floor + exp σ) against it (:func:`fit_speed`). Neumann & Steil
+the velocity error along the field's direction (:func:`fit_speed`). Neumann & Steil
 2015 ("Learning robot motions with stable dynamical systems under diffeomorphic
 transformations", Robotics and Autonomous Systems) learn the same kind of pull-back of a
 stable latent system.
