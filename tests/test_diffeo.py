@@ -307,3 +307,17 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
         DiffeoDS(speed_model="log").fit(demos)
     with pytest.raises(ValueError, match="speed_radius must be a finite number > 0"):
         DiffeoDS(speed_radius=(0.5, -1.0)).fit(demos)
+
+
+def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
+    # s = s_floor + e^σ μ, μ = ‖E‖/‖J⁻¹E‖: ‖f‖ = ℓa (s_floor ‖J⁻¹E‖ + e^σ ‖E‖)
+    X = np.random.default_rng(6).normal(size=(50, 2)) * 10
+    U = (X - model.attractor_) / model.scale_
+    E, W = D.latent_pullback(U, model._maps(), model._latent_target)
+    sigma = np.log(D.speed_field(U, model.speed_centers_, model.speed_radius_,
+                                 model.speed_weights_, model.speed_offset_))
+    want = model.scale_ * model.gain_ * (model.speed_floor_ * np.linalg.norm(W, axis=1)
+                                         + np.exp(sigma) * np.linalg.norm(E, axis=1))
+    assert np.allclose(np.linalg.norm(model.predict(X), axis=1), want, rtol=1e-10)
+    mu = D.distance_multiplier(E, W)
+    assert np.all(mu >= 1.0 / D.inverse_lipschitz_bound(model._maps()) * (1 - 1e-12))
