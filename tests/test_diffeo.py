@@ -251,3 +251,73 @@ def test_demos_of_different_shapes_are_unrolled_one_by_one():
     assert np.median(cos) > 0.9 and model.stability_certificate().holds
     with pytest.raises(ValueError, match="paths must be one of 'auto', 'mean', 'each'"):
         DiffeoDS(paths="all").fit(one)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), d=st.integers(1, 4), spread=st.floats(0.1, 30.0))
+def test_point_velocity_equals_the_batch_field(seed, d, spread):
+    maps = _maps(seed, d=d, scale=0.5)
+    rng = np.random.default_rng(seed + 7)
+    centers = rng.normal(size=(25, d))
+    eta, offset, floor = rng.normal(size=25), float(rng.normal()), 0.2
+    z_star = D.coupling_forward(np.zeros((1, d)), maps)[0][0]
+    field = D.point_field(maps, z_star, 0.7, centers, 0.6, eta, offset, floor)
+    U = rng.normal(size=(20, d)) * spread
+    U[0] = centers[3] + 0.01        # inside bumps, and at the attractor
+    U[1] = 0.0
+    s = D.speed_field(U, centers, 0.6, eta, offset, floor)
+    batch = D.pullback_velocity(U, maps, z_star, 0.7, s)
+    point = np.array([D.point_velocity(field, u.tolist()) for u in U])
+    assert np.allclose(point, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+
+
+def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
+    import stableds.ds.diffeo as module
+
+    X = np.random.default_rng(4).normal(size=(module.POINT_BATCH, 2)) * 8
+    fast = np.array([model.predict(x) for x in X])
+    assert np.array_equal(model.predict(X), fast)                  # small batch: point path
+    monkeypatch.setattr(module, "POINT_BATCH", 0)
+    batch = model.predict(X)
+    assert np.allclose(fast, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    assert model.predict(X[0]).shape == (2,)
+
+
+def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
+    # Files written before `speed_model` (and per-bump radii) hold one scalar radius and no
+    # speed_model setting: they load as speed_model="ratio" (s = s_floor + e^σ) and give the
+    # field they were written with.
+    demos = _turning_demos()
+    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1).fit(demos)
+    path = tmp_path / "old.json"
+    save(old, path)
+    doc = json.loads(path.read_text())
+    del doc["params"]["speed_model"]
+    doc["params"]["speed_radius"] = 0.1
+    doc["state"]["speed_radius_"] = 0.1
+    path.write_text(json.dumps(doc))
+    back = load(path)
+    assert back.speed_model == "ratio" and back.speed_radius_ == 0.1
+    X = np.random.default_rng(5).normal(size=(30, 2)) * 8
+    assert np.allclose(back.predict(X), old.predict(X), rtol=1e-12, atol=1e-12)
+    assert back.stability_certificate().holds
+    new = DiffeoDS(**SMALL).fit(demos)
+    assert new.speed_model == "distance" and not np.allclose(new.predict(X), old.predict(X))
+    with pytest.raises(ValueError, match="speed_model must be one of 'distance', 'ratio'"):
+        DiffeoDS(speed_model="log").fit(demos)
+    with pytest.raises(ValueError, match="speed_radius must be a finite number > 0"):
+        DiffeoDS(speed_radius=(0.5, -1.0)).fit(demos)
+
+
+def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
+    # s = s_floor + e^σ μ, μ = ‖E‖/‖J⁻¹E‖: ‖f‖ = ℓa (s_floor ‖J⁻¹E‖ + e^σ ‖E‖)
+    X = np.random.default_rng(6).normal(size=(50, 2)) * 10
+    U = (X - model.attractor_) / model.scale_
+    E, W = D.latent_pullback(U, model._maps(), model._latent_target)
+    sigma = np.log(D.speed_field(U, model.speed_centers_, model.speed_radius_,
+                                 model.speed_weights_, model.speed_offset_))
+    want = model.scale_ * model.gain_ * (model.speed_floor_ * np.linalg.norm(W, axis=1)
+                                         + np.exp(sigma) * np.linalg.norm(E, axis=1))
+    assert np.allclose(np.linalg.norm(model.predict(X), axis=1), want, rtol=1e-10)
+    mu = D.distance_multiplier(E, W)
+    assert np.all(mu >= 1.0 / D.inverse_lipschitz_bound(model._maps()) * (1 - 1e-12))
