@@ -126,3 +126,153 @@ def test_lyapunov_value_matches_rate_definition():
     A, P = _random_stable_mixture(rng, 2, 3)
     X = rng.normal(size=(5, 3))
     assert np.all(lyapunov_value(X, np.zeros(3), P) > 0)
+
+
+# -- the off-data field (``off_data="contract"``, ds.base.OffDataField) ----------------------
+from stableds import LPVDS, SEDS, rollout  # noqa: E402
+from stableds.data import load_builtin  # noqa: E402
+from stableds.ds import base  # noqa: E402
+from stableds.ds.base import (  # noqa: E402
+    OFF_DATA_CORE,
+    OFF_DATA_WIDTH,
+    off_data_field,
+    off_data_weight,
+    support_points,
+)
+from stableds.exceptions import ModelFileError  # noqa: E402
+from stableds.io import model_from_json, model_to_json  # noqa: E402
+from stableds.metrics import arrival_times, grid_starts  # noqa: E402
+
+
+def _curve(n: int = 400) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, n)
+    return np.column_stack([30.0 * np.cos(3 * s), 20.0 * np.sin(2 * s)])
+
+
+def _support(X):
+    scale = float(np.sqrt(np.mean(np.sum(X ** 2, axis=1))))
+    return support_points(X, np.zeros(2), scale)
+
+
+@pytest.mark.parametrize("max_points", [None, 20])
+def test_support_points_cover_every_training_point(monkeypatch, max_points):
+    if max_points is not None:   # fewer points than the rule asks for: widths grow instead
+        monkeypatch.setattr(base, "OFF_DATA_MAX_POINTS", max_points)
+    X = _curve()
+    pts, widths = _support(X)
+    assert 1 <= len(pts) < len(X) and widths.shape == (len(pts),)
+    if max_points is not None:
+        assert len(pts) == max_points
+    dist = np.linalg.norm(X[:, None] - pts[None], axis=2) / widths[None]
+    assert dist.min(axis=1).max() <= 1 + 1e-9
+    assert off_data_weight(X, pts, widths).max() < 3e-3
+
+
+def test_support_widths_narrow_towards_the_target():
+    X = _curve()
+    pts, widths = _support(X)
+    r = np.linalg.norm(pts, axis=1)
+    scale = float(np.sqrt(np.mean(np.sum(X ** 2, axis=1))))
+    np.testing.assert_allclose(widths, OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale))
+
+
+def test_off_data_weight_vanishes_on_the_data_and_is_one_far_away():
+    X = _curve()
+    pts, widths = _support(X)
+    assert off_data_weight(X, pts, widths).max() < 3e-3
+    far = X + np.array([0.0, 15.0 * widths.max()])
+    assert off_data_weight(far, pts, widths).min() > 0.999
+    # Monotone in the distance along a ray leaving the data.
+    ray = X[200] + np.outer(np.linspace(0, 10 * widths.max(), 30), [0.0, -1.0])
+    beta = off_data_weight(ray, pts, widths)
+    assert np.all(np.diff(beta) >= -1e-12) and beta[-1] > 0.99
+
+
+@pytest.mark.parametrize("min_eig", [1.0, 1e-3])
+def test_off_data_system_meets_the_margin_for_any_p(min_eig):
+    rng = np.random.default_rng(1)
+    X = _curve()
+    X_dot = -0.01 * X   # slow data: the margin, not the data's rate, sets ρ
+    Q, _ = np.linalg.qr(rng.normal(size=(2, 2)))
+    P = Q @ np.diag([min_eig, 2.0]) @ Q.T
+    margin = 0.5
+    far = off_data_field(X, X_dot, np.zeros(2), margin=margin, P=P)
+    A0 = -far.rate * np.eye(2)
+    assert np.linalg.eigvalsh(A0.T @ P + P @ A0).max() <= -margin * (1 - 1e-12)
+    assert far.rate >= margin / min_eig
+
+
+@pytest.fixture(scope="module")
+def sshape():
+    demos = load_builtin("sshape2d")
+    return demos.subset(range(min(3, demos.n_demos)))
+
+
+@pytest.fixture(scope="module", params=["seds", "lpvds"])
+def fitted_pair(request, sshape):
+    """The same model with and without the off-data field (the blend is added after the fit,
+    so the learned mixtures are identical)."""
+    def make(off_data):
+        if request.param == "seds":
+            return SEDS(n_components=3, off_data=off_data).fit(sshape)
+        return LPVDS(n_components=3, off_data=off_data).fit(sshape)
+    return make("contract"), make("mixture")
+
+
+def test_off_data_field_keeps_the_fit_and_takes_over_far_away(fitted_pair, sshape):
+    blended, plain = fitted_pair
+    np.testing.assert_array_equal(blended.A_, plain.A_)
+    F, F0 = blended.predict(sshape.X), plain.predict(sshape.X)
+    scale = np.sqrt(np.mean(np.sum(sshape.X_dot ** 2, axis=1)))
+    assert np.abs(F - F0).max() < 5e-3 * scale
+    far = blended.off_data_field_
+    x = sshape.attractor + 50.0 * far.widths.max() * np.array([1.0, -0.5])
+    np.testing.assert_allclose(blended.predict(x), -far.rate * (x - blended.attractor_),
+                               rtol=1e-9)
+    assert plain.off_data_field_ is None
+
+
+def test_off_data_field_is_in_the_certificate(fitted_pair):
+    blended, plain = fitted_pair
+    cert, cert0 = blended.stability_certificate(), plain.stability_certificate()
+    assert cert.holds and len(cert.max_eigs) == len(cert0.max_eigs) + 1
+    assert cert.rate <= cert0.rate * (1 + 1e-12)
+    # A far system slower than the mixture's margin would lower the certified rate.
+    slow = model_from_json(model_to_json(blended))
+    slow.off_data_rate_ = 1e-3 * slow.off_data_rate_
+    slow._after_load()
+    assert slow.stability_certificate().rate < cert.rate
+
+
+def test_measured_arrival_of_fitted_models_never_exceeds_the_bound(fitted_pair, sshape):
+    blended, _ = fitted_pair
+    cert = blended.stability_certificate()
+    starts = grid_starts(sshape, n_per_dim=5)
+    tol = 1e-2 * float(np.linalg.norm(starts - sshape.attractor, axis=1).max())
+    bound = cert.time_to_reach(starts, tol)
+    dt = sshape.dt / 4
+    res = rollout(blended, starts, dt=dt, max_steps=int(np.ceil(bound.max() / dt)) + 10, tol=tol)
+    measured = arrival_times(res, tol)
+    assert np.all(np.isfinite(measured))
+    assert np.all(measured <= bound + dt)
+
+
+def test_model_files_keep_the_off_data_field_and_old_files_load_without_it(fitted_pair, sshape):
+    import json
+
+    blended, plain = fitted_pair
+    again = model_from_json(model_to_json(blended))
+    np.testing.assert_array_equal(again.predict(sshape.X), blended.predict(sshape.X))
+    doc = json.loads(model_to_json(blended))
+    old = json.loads(model_to_json(plain))
+    # A file written before the setting existed: no off_data setting, no off_data fields.
+    del old["params"]["off_data"]
+    for name in ("off_data_points_", "off_data_widths_", "off_data_rate_"):
+        del old["state"][name]
+    legacy = model_from_json(json.dumps(old))
+    assert legacy.off_data == "mixture" and legacy.off_data_field_ is None
+    np.testing.assert_array_equal(legacy.predict(sshape.X), plain.predict(sshape.X))
+    # An edited file: the blend's rate must stay positive.
+    doc["state"]["off_data_rate_"] = -1.0
+    with pytest.raises(ModelFileError, match="off_data"):
+        model_from_json(json.dumps(doc))

@@ -13,13 +13,14 @@ Conventions
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
 
 from .._progress import ProgressCallback, reporting
-from .._validation import as_float_array, as_points, check_is_fitted
+from .._validation import as_float_array, as_points, check_is_fitted, check_option
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
@@ -91,6 +92,9 @@ class DynamicalSystem(BaseEstimator):
     #: Settings added after model files were written: a file without one loads with this
     #: value (the behaviour it was written with) instead of the new default.
     _legacy_params: ClassVar[dict[str, Any]] = {}
+    #: Learned fields added after model files were written: a file without one loads with
+    #: this value (what the model it was written from had, in effect).
+    _legacy_state: ClassVar[dict[str, Any]] = {}
 
     def __init_subclass__(cls, *, abstract: bool = False, **kwargs: Any) -> None:
         # Only concrete classes are registered, so a model file cannot name an abstract base
@@ -310,11 +314,12 @@ class DynamicalSystem(BaseEstimator):
             model = target(**{**target._legacy_params, **data["params"]})
         except TypeError as exc:
             raise ModelFileError(f"settings of {data['class']} do not match: {exc}") from None
-        missing = [a for a in target._state_attributes if a not in data["state"]]
+        state = {**target._legacy_state, **data["state"]}
+        missing = [a for a in target._state_attributes if a not in state]
         if missing:
             raise ModelFileError(f"{data['class']} state lacks the field(s) {missing}.")
         for name in target._state_attributes:
-            setattr(model, name, data["state"][name])
+            setattr(model, name, state[name])
         try:
             model._check_state()
             model._after_load()
@@ -513,6 +518,159 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
     return RATE_PER_DURATION / T
 
 
+#: ``off_data="contract"`` (SEDS, LPV-DS): the data-support kernel around a training point p
+#: has the width h(p) = OFF_DATA_WIDTH · max(‖p − x*‖, OFF_DATA_CORE · R), R the RMS distance
+#: of the training points to x*: a tube around the demonstrations that narrows, in
+#: proportion, towards the target ...
+OFF_DATA_WIDTH = 0.05
+#: ... down to this share of R ...
+OFF_DATA_CORE = 0.05
+#: ... and the gain G of the blend weight β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)).
+OFF_DATA_GAIN = 10.0
+#: ... its rate ρ is at least OFF_DATA_RATE times the default rate floor
+#: (:func:`duration_margin`, 0.3 / T): 3 / T, so that a start 50 tolerances away needs
+#: at most ln(50)/3 ≈ 1.3 T on it ...
+OFF_DATA_RATE = 10.0
+#: Settings of ``off_data``: blend towards the contracting linear system off the
+#: demonstrations, or the mixture's own field everywhere (the field before issue 14).
+OFF_DATA_MODES = ("contract", "mixture")
+#: Most support points kept (more are thinned evenly; bounds the cost of an evaluation).
+OFF_DATA_MAX_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class OffDataField:
+    """The field off the demonstrations: ẋ = −rate·(x − x*), blended in by β(x).
+
+    f(x) = (1 − β(x))·Σ_k γ_k(x)(A_k x + b_k) + β(x)·A_0(x − x*), A_0 = −``rate``·I,
+    β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)) with the support ``points`` p_m (M, d) and
+    their ``widths`` h_m (M,) (see :func:`off_data_weight`).
+    """
+
+    points: np.ndarray
+    widths: np.ndarray
+    rate: float
+
+
+def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float) -> np.ndarray:
+    """h(p) = ``OFF_DATA_WIDTH`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,)."""
+    r = np.linalg.norm(points - attractor, axis=1)
+    return OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale)
+
+
+def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Training points thinned so that every one lies within the width of a kept one.
+
+    Greedy, nearest the target first: a point is kept when no kept point p lies within
+    h(p) (:func:`support_widths`) of it. At most ``OFF_DATA_MAX_POINTS`` are kept (beyond,
+    evenly spaced in that order, each widened to reach the training points nearest to it).
+
+    Parameters
+    ----------
+    X : ndarray (N, d)
+    attractor : ndarray (d,)
+    scale : float
+        R > 0, the RMS distance of the training points to the attractor.
+
+    Returns
+    -------
+    points : ndarray (M, d), M ≤ N
+    widths : ndarray (M,)
+    """
+    order = np.argsort(np.linalg.norm(X - attractor, axis=1), kind="stable")
+    Xs = X[order]
+    hs = support_widths(Xs, attractor, scale)
+    kept = np.empty_like(Xs)
+    kept_h = np.empty(len(Xs))
+    m = 0
+    for x, h in zip(Xs, hs, strict=True):
+        if m and np.any(np.sum((kept[:m] - x) ** 2, axis=1) <= kept_h[:m] ** 2):
+            continue
+        kept[m], kept_h[m] = x, h
+        m += 1
+    if m <= OFF_DATA_MAX_POINTS:
+        return np.ascontiguousarray(kept[:m]), kept_h[:m].copy()
+    idx = np.linspace(0, m - 1, OFF_DATA_MAX_POINTS).round().astype(int)
+    points, widths = np.ascontiguousarray(kept[idx]), kept_h[idx].copy()
+    # Fewer points than the rule asks for: widen each to reach the points nearest to it, so
+    # that every training point stays within the width of a kept one.
+    p2 = np.sum(points * points, axis=1)
+    for start in range(0, len(X), 1024):
+        block = X[start:start + 1024]
+        sq = np.maximum(np.sum(block * block, axis=1)[:, None] - 2.0 * block @ points.T
+                        + p2, 0.0) / widths ** 2
+        nearest = np.argmin(sq, axis=1)
+        reach = np.sqrt(sq[np.arange(len(block)), nearest]) * widths[nearest]
+        np.maximum.at(widths, nearest, reach)
+    return points, widths
+
+
+def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
+                   margin: float, P: np.ndarray | None = None,
+                   demos: Demonstrations | None = None) -> OffDataField:
+    """The certified off-data field of a QLF / P-QLF mixture fitted on (X, X_dot).
+
+    The rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
+    ``OFF_DATA_RATE`` · :func:`duration_margin` (3 / T) if that is larger, and raised where
+    needed so that A_0 = −ρI meets the mixture's margin: A_0ᵀP + PA_0 = −2ρP ⪯ −margin·I
+    needs ρ ≥ margin / (2 λ_min(P)); it is set to at least margin / λ_min(P). Since every
+    convex combination of systems that satisfy A_kᵀP + PA_k ⪯ −ε I satisfies it too, the
+    blend keeps the certificate (Khansari-Zadeh & Billard 2011, "Learning Stable Nonlinear
+    Dynamical Systems With Gaussian Mixture Models"; Figueroa & Billard 2018, "A
+    Physically-Consistent Bayesian Non-Parametric Mixture Model for Dynamical System
+    Learning"), and its rate is counted in the certificate's
+    (:meth:`LinearMixtureDS.field_systems`).
+
+    Parameters
+    ----------
+    X, X_dot : ndarray (N, d)
+    attractor : ndarray (d,)
+    margin : float
+        ε of the certificate (1/time).
+    P : ndarray (d, d), optional
+        Lyapunov matrix; None is the identity (QLF).
+    demos : Demonstrations, optional
+        Their longest duration T (see :func:`duration_margin`).
+
+    Returns
+    -------
+    OffDataField
+    """
+    E = X - attractor
+    s_x = float(np.sqrt(np.mean(np.sum(E ** 2, axis=1)))) or 1.0
+    s_v = float(np.sqrt(np.mean(np.sum(X_dot ** 2, axis=1))))
+    min_eig = 1.0 if P is None else float(np.linalg.eigvalsh(P).min())
+    rate = max(s_v / s_x, OFF_DATA_RATE * duration_margin(X, X_dot, attractor, demos),
+               float(margin) / min_eig)
+    points, widths = support_points(X, attractor, s_x)
+    return OffDataField(points=points, widths=widths, rate=rate)
+
+
+def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)), G = ``OFF_DATA_GAIN``, shape (n,).
+
+    A smooth measure of how far x is from the demonstrations, relative to its distance to
+    the target: the kernel sum is ≥ e^(−1/2) within h_m of a support point, so β ≤
+    e^(−G/√e) ≈ 2e-3 on every training point (see :func:`support_points`); β = ½ about
+    2.3 h from an isolated point and → 1 beyond ~4 h. Unlike the scheduling mixture's
+    density, it does not stay high where a wide component spans the space between
+    demonstrations, and near the target, where the demonstrations converge, a start a few
+    widths to the side of every demonstration counts as off them.
+
+    Parameters
+    ----------
+    X : ndarray (n, d)
+    points : ndarray (M, d)
+    widths : ndarray (M,)
+        h_m > 0.
+    """
+    sq = (np.sum(X * X, axis=1)[:, None] - 2.0 * X @ points.T
+          + np.sum(points * points, axis=1)[None, :])
+    density = np.exp(-np.maximum(sq, 0.0) / (2.0 * widths ** 2))
+    return np.exp(-OFF_DATA_GAIN * density.sum(axis=1))
+
+
 def state_array(model: Any, name: str, *, ndim: int | None = None,
                 shape: tuple[int, ...] | None = None) -> np.ndarray:
     """A learned attribute of a loaded model as a finite float array of the expected shape.
@@ -659,6 +817,13 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "weights_", "means_", "covariances_", "A_", "b_", "attractor_")
+    #: The learned fields of the ``off_data`` setting (:class:`OffDataField`); the certified
+    #: mixtures (SEDS, LPV-DS) add them to ``_state_attributes``, and files written before
+    #: it existed load with ``OFF_DATA_LEGACY`` (and ``off_data="mixture"``).
+    OFF_DATA_STATE: ClassVar[tuple[str, ...]] = (
+        "off_data_points_", "off_data_widths_", "off_data_rate_")
+    OFF_DATA_LEGACY: ClassVar[dict[str, Any]] = {
+        "off_data_points_": [], "off_data_widths_": [], "off_data_rate_": 0.0}
 
     @property
     def n_components_(self) -> int:
@@ -666,7 +831,15 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         return int(len(self.weights_))
 
     def _set_mixture(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray) -> None:
+                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray,
+                     off_data: OffDataField | None = None) -> None:
+        if "off_data_points_" in self._state_attributes:
+            d = np.shape(attractor)[0]
+            self.off_data_points_ = (np.zeros((0, d)) if off_data is None
+                                     else np.asarray(off_data.points, dtype=float))
+            self.off_data_widths_ = (np.zeros(0) if off_data is None
+                                     else np.asarray(off_data.widths, dtype=float))
+            self.off_data_rate_ = 0.0 if off_data is None else float(off_data.rate)
         self.weights_ = np.asarray(weights, dtype=float)
         self.means_ = np.asarray(means, dtype=float)
         self.covariances_ = np.asarray(covariances, dtype=float)
@@ -685,6 +858,51 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             state_array(self, name, shape=shape)
         check_weights_field(self, "weights_")
         check_spd_field(self, "covariances_")
+        if "off_data_points_" in self._state_attributes:
+            self._check_off_data_state(d)
+
+    def _check_off_data_state(self, d: int) -> None:
+        """The ``off_data`` fields: M ≥ 1 support points (M, d), width and rate > 0 with
+        ``off_data="contract"``; none (M = 0) with ``"mixture"``."""
+        mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
+        pts = np.asarray(self.off_data_points_, dtype=float)
+        self.off_data_points_ = pts.reshape(0, d) if pts.size == 0 else pts
+        state_array(self, "off_data_points_", ndim=2)
+        M, width_d = self.off_data_points_.shape
+        widths = state_array(self, "off_data_widths_", shape=(M,))
+        rate = float(state_array(self, "off_data_rate_", shape=()))
+        contract_ok = M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
+        ok = contract_ok if mode == "contract" else M == 0
+        if not ok:
+            raise ModelFileError(
+                f"{type(self).__name__} with off_data={mode!r} needs "
+                + (f"support points of shape (M ≥ 1, {d}), positive widths and rate"
+                    if mode == "contract" else "no support points")
+                + f"; got points of shape {self.off_data_points_.shape}, widths "
+                f"{np.array2string(widths, precision=3, threshold=4)}, rate "
+                f"{rate!r}. The file was edited or is corrupted.")
+
+    @property
+    def off_data_field_(self) -> OffDataField | None:
+        """The blend off the demonstrations, or None (``off_data="mixture"``, GMR)."""
+        pts = getattr(self, "off_data_points_", None)
+        if pts is None or len(pts) == 0:
+            return None
+        return OffDataField(points=np.asarray(pts, dtype=float),
+                            widths=np.asarray(self.off_data_widths_, dtype=float),
+                            rate=float(self.off_data_rate_))
+
+    def field_systems(self) -> tuple[np.ndarray, np.ndarray]:
+        """The linear systems the field blends, (A (K', d, d), b (K', d)): the mixture's, and
+        with an off-data field its A_0 = −ρI, b_0 = ρx* last (K' = K + 1). A certificate of
+        these holds for the whole field, since every value of f is a convex combination."""
+        check_is_fitted(self, self._state_attributes)
+        far = self.off_data_field_
+        if far is None:
+            return self.A_, self.b_
+        d = self.attractor_.shape[0]
+        return (np.concatenate([self.A_, -far.rate * np.eye(d)[None]]),
+                np.vstack([self.b_, far.rate * self.attractor_]))
 
     def _after_load(self) -> None:
         for name in self._state_attributes:
@@ -692,7 +910,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             if isinstance(value, (list, tuple)):
                 setattr(self, name, np.asarray(value, dtype=float))
         self._cache = mixture_cache(self.weights_, self.means_, self.covariances_, self.A_,
-                                    self.b_)
+                                    self.b_, off_data=self.off_data_field_,
+                                    attractor=self.attractor_)
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         n = X.shape[0]
@@ -714,7 +933,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
 
 
 def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                  A: np.ndarray, b: np.ndarray) -> dict[str, Any]:
+                  A: np.ndarray, b: np.ndarray, *, off_data: OffDataField | None = None,
+                  attractor: np.ndarray | None = None) -> dict[str, Any]:
     """Precompute the matrices that make evaluation a few matrix products.
 
     With y = x − c (c the mean of the component means, which keeps the numbers small),
@@ -726,6 +946,8 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
     i ≤ j, y_i and 1) with a (n_monomials, K) matrix; the coefficients come from
     :func:`~stableds.math.gaussian.gaussian_log_pdf_quadratic`. Arrays are laid out
     (features, points) so that every reduction over components runs along contiguous rows.
+    With ``off_data`` (and the ``attractor``) the velocities blend into the off-data field
+    (:class:`OffDataField`); the support points are stored relative to c as well.
     """
     K, d = means.shape
     center = means.mean(axis=0)
@@ -741,6 +963,9 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
         "W": np.ascontiguousarray(np.hstack([w2, w1, w0[:, None]])),  # (K, n_features)
         "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
         "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
+        "off_data": None if off_data is None else (
+            np.ascontiguousarray(off_data.points - center), np.asarray(off_data.widths),
+            float(off_data.rate), np.asarray(attractor, dtype=float)),
     }
 
 
@@ -779,7 +1004,8 @@ def mixture_gamma(X: np.ndarray, cache: dict) -> np.ndarray:
 
 
 def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
-    """f(x) = Σ_k γ_k(x)(A_k x + b_k), shape (n, d).
+    """f(x) = Σ_k γ_k(x)(A_k x + b_k), shape (n, d), blended into the off-data field when
+    the cache has one (:class:`OffDataField`).
 
     Σ_k γ_k A_k is formed first (one product), then applied to x, which costs d² per point
     instead of K·d².
@@ -792,6 +1018,10 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
     for j in range(d):
         out += M[j::d] * XT[j]
     out /= total
+    if cache["off_data"] is not None:
+        points, widths, rate, target = cache["off_data"]
+        beta = off_data_weight(F[len(cache["iu"]):-1].T, points, widths)
+        out += beta * (-rate * (XT - target[:, None]) - out)
     return out.T
 
 
@@ -802,7 +1032,12 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     logw = cache["W"] @ F
     e = np.exp(logw - logw.max())
     d = cache["d"]
-    return ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
+    out = ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
+    if cache["off_data"] is not None:
+        points, widths, rate, target = cache["off_data"]
+        beta = off_data_weight(y[None], points, widths)[0]
+        out += beta * (-rate * (x - target) - out)
+    return out
 
 
 _ONE = np.ones(1)

@@ -35,12 +35,14 @@ from ..optim.lpv import (
     learn_lpv_parameters,
 )
 from .base import (
+    OFF_DATA_MODES,
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
     duration_margin,
     mixture_cache,
     mixture_gamma,
+    off_data_field,
     state_array,
 )
 
@@ -105,6 +107,10 @@ class LPVDS(LinearMixtureDS):
         when the estimate exceeds the budget — before step 1 for the part known without K, else
         right after step 1 — with the estimate and the settings that bring it down. None
         solves whatever the estimate.
+    off_data : {"contract", "mixture"}, default "contract"
+        Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
+        (:class:`~stableds.ds.base.OffDataField`, shared with SEDS), or keep the mixture's own
+        field everywhere (files written before this setting load with "mixture").
     random_state : int, default 0
 
     Learned attributes
@@ -121,14 +127,16 @@ class LPVDS(LinearMixtureDS):
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
-        LinearMixtureDS._state_attributes + ("P_", "margin_"))
+        LinearMixtureDS._state_attributes + ("P_", "margin_") + LinearMixtureDS.OFF_DATA_STATE)
+    _legacy_params: ClassVar[dict[str, Any]] = {"off_data": "mixture"}
+    _legacy_state: ClassVar[dict[str, Any]] = LinearMixtureDS.OFF_DATA_LEGACY
 
     def __init__(self, *, constraint: str = "pqlf", clustering: Any = "gmm",
                  n_components: int | str = "bic", k_max: int = 10, reg_covar: float = 1e-6,
                  n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
-                 random_state: int | None = 0) -> None:
+                 off_data: str = "contract", random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
         self.n_components = n_components
@@ -140,11 +148,13 @@ class LPVDS(LinearMixtureDS):
         self.p_min_eig = p_min_eig
         self.max_joint_iter = max_joint_iter
         self.max_sdp_seconds = max_sdp_seconds
+        self.off_data = off_data
         self.random_state = random_state
 
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
         check_option(self.constraint, "constraint", LPV_CONSTRAINTS)
+        check_option(self.off_data, "off_data", OFF_DATA_MODES)
         if isinstance(self.margin, str):
             check_option(self.margin, "margin", ("auto",))
         else:
@@ -190,8 +200,11 @@ class LPVDS(LinearMixtureDS):
                           "repaired_components": list(sol.repaired),
                           "clustering_time_s": t1 - t0, "optimization_time_s": t2 - t1,
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
+        far = (off_data_field(X, X_dot, attractor, margin=self.margin_,
+                              P=None if self.constraint == "qlf" else sol.P, demos=demos)
+               if self.off_data == "contract" else None)
         self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A,
-                          attractor_offsets(sol.A, attractor), attractor)
+                          attractor_offsets(sol.A, attractor), attractor, far)
 
     def _check_cost(self, d: int, K: int | None, n: int) -> None:
         """Refuse a step 2 whose estimated time exceeds ``max_sdp_seconds`` (K None: the lower
@@ -255,7 +268,7 @@ class LPVDS(LinearMixtureDS):
         """
         check_is_fitted(self, self._state_attributes)
         P = None if self.constraint == "qlf" else np.asarray(self.P_, dtype=float)
-        return certify_linear_mixture(self.A_, self.b_, self.attractor_, P=P,
+        return certify_linear_mixture(*self.field_systems(), self.attractor_, P=P,
                                       margin=float(self.margin_))
 
     def lyapunov_matrix(self) -> np.ndarray:

@@ -36,12 +36,14 @@ from ..optim.seds import (
     with_far_field,
 )
 from .base import (
+    OFF_DATA_MODES,
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
     duration_margin,
     mixture_cache,
     mixture_velocity,
+    off_data_field,
     state_array,
 )
 
@@ -111,6 +113,10 @@ class SEDS(LinearMixtureDS):
         EM restarts used for the initial guess.
     far_field : bool, default True
         Add the fixed far-field component (see Notes).
+    off_data : {"contract", "mixture"}, default "contract"
+        Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
+        (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
+        own field everywhere (files written before this setting load with "mixture").
     random_state : int, default 0
         Seed of the EM initialization.
 
@@ -173,6 +179,16 @@ class SEDS(LinearMixtureDS):
     is an outlier floor under which the fit gives up points. ``n_components_`` counts the
     learned components only.
 
+    *Off the demonstrations* (``off_data="contract"``, :class:`~stableds.ds.base.OffDataField`,
+    the same blend as LPV-DS'). The far-field component above only governs starts many data
+    sizes away; closer in, a start between or beside the demonstrations is carried by
+    whichever learned components reach there, at their margin if they contract slowly in that
+    direction. After the fit the field is blended, with a weight β(x) that is ≈ 0 within a
+    tube around the training points (its width proportional to the distance to x*) and → 1
+    outside it, into ẋ = −ρ(x − x*), ρ the data's rate: the fit on the demonstrations is
+    unchanged and the certificate covers the blend (its A_0 is one more system of the QLF
+    check).
+
     The measurements behind these rules and the variants that were tried and rejected are in
     ``benchmarks/README.md`` ("SEDS on the 26 single-pattern LASA shapes", "SEDS: why the
     defaults").
@@ -190,13 +206,16 @@ class SEDS(LinearMixtureDS):
 
     _state_attributes: ClassVar[tuple[str, ...]] = LinearMixtureDS._state_attributes + (
         "margin_", "margins_", "far_field_", "joint_means_", "joint_covariances_",
-        "objective_value_", "n_iter_", "converged_", "bic_scores_")
+        "objective_value_", "n_iter_", "converged_", "bic_scores_"
+    ) + LinearMixtureDS.OFF_DATA_STATE
+    _legacy_params: ClassVar[dict[str, Any]] = {"off_data": "mixture"}
+    _legacy_state: ClassVar[dict[str, Any]] = LinearMixtureDS.OFF_DATA_LEGACY
 
     def __init__(self, *, n_components: int | str = "max", k_range: tuple[int, int] = (1, 16),
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 random_state: int | None = 0) -> None:
+                 off_data: str = "contract", random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
         self.objective = objective
@@ -208,6 +227,7 @@ class SEDS(LinearMixtureDS):
         self.reg_covar = reg_covar
         self.n_init = n_init
         self.far_field = far_field
+        self.off_data = off_data
         self.random_state = random_state
 
     def fit(self, X: Demonstrations | Any, y: Any = None, *, attractor: Any = None,
@@ -235,6 +255,7 @@ class SEDS(LinearMixtureDS):
         objective = check_option(self.objective, "objective", OBJECTIVES)
         if not isinstance(self.far_field, (bool, np.bool_)):
             raise TypeError(f"far_field must be True or False; got {self.far_field!r}.")
+        check_option(self.off_data, "off_data", OFF_DATA_MODES)
         if isinstance(self.margin, str):
             check_option(self.margin, "margin", ("auto",))
         else:
@@ -277,7 +298,7 @@ class SEDS(LinearMixtureDS):
                 f"(L-BFGS-B status {result.status}: {result.message}); increase max_iter.",
                 ConvergenceWarning, stacklevel=3)
         self.bic_scores_ = scores if len(candidates) > 1 else {}
-        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter)
+        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter, demos)
         cert = self.stability_certificate()
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
@@ -353,7 +374,7 @@ class SEDS(LinearMixtureDS):
 
     def _store(self, result: SedsResult, far: FarField | None, X: np.ndarray,
                X_dot: np.ndarray, attractor: np.ndarray, sx: float, sv: float, objective: str,
-               n_iter: int) -> None:
+               n_iter: int, demos: Demonstrations | None = None) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
         A = (sv / sx) * p.A
@@ -381,7 +402,9 @@ class SEDS(LinearMixtureDS):
         self.converged_ = bool(result.converged)
         self.fit_info_ = {"n_iter": int(n_iter), "stop_reason": result.stop_reason,
                           "message": result.message, "objective_value": self.objective_value_}
-        self._set_mixture(p.weights, mu_x, cov_x, A, b, attractor)
+        self._set_mixture(p.weights, mu_x, cov_x, A, b, attractor, off_data_field(
+            X, X_dot, attractor, margin=self.margin_, demos=demos)
+            if self.off_data == "contract" else None)
 
     @property
     def n_components_(self) -> int:
@@ -422,9 +445,10 @@ class SEDS(LinearMixtureDS):
         self.bic_scores_ = {int(k): float(v) for k, v in dict(self.bic_scores_).items()}
 
     def stability_certificate(self) -> StabilityCertificate:
-        """QLF certificate V(x) = ‖x − x*‖², recomputed from ``A_``, ``b_`` and ``attractor_``."""
+        """QLF certificate V(x) = ‖x − x*‖², recomputed from ``A_``, ``b_``, ``attractor_`` and
+        the off-data field (:meth:`~stableds.ds.base.LinearMixtureDS.field_systems`)."""
         check_is_fitted(self, self._state_attributes)
-        return certify_linear_mixture(self.A_, self.b_, self.attractor_, P=None,
+        return certify_linear_mixture(*self.field_systems(), self.attractor_, P=None,
                                       margin=float(self.margin_))
 
     def log_likelihood(self, X: Any, X_dot: Any) -> np.ndarray:
