@@ -23,7 +23,8 @@ out = Path(os.environ.get("STABLEDS_EXAMPLES_OUT", "."))
 out.mkdir(parents=True, exist_ok=True)
 
 demos = stableds.demos.subsample(stableds.load_builtin("sshape2d"), 4)
-model = stableds.LPVDS(constraint="pqlf", random_state=0).fit(demos)
+# off_data="mixture": lpvDS-lib's file holds the mixture only, not the default off-data blend.
+model = stableds.LPVDS(constraint="pqlf", off_data="mixture", random_state=0).fit(demos)
 path = export_lpvds_yaml(model, out / "sshape2d_lpvds.yml", name="sshape2d",
                          x0_all=demos.starts, dt=float(np.median(np.diff(demos.times[0]))),
                          overwrite=True)

@@ -155,8 +155,10 @@ def test_export_lpvds_yaml_round_trip(gmr_model, tmp_path, capsys):
     from stableds.io import load
 
     model = tmp_path / "lpv.json"
-    assert run(capsys, "fit", "builtin:sshape2d", "--method", "lpvds-pqlf", "-k", "3", "-o",
-               str(model))[0] == 0
+    # The default off-data blend has no lpvDS-lib form (the mixture is written, see
+    # tests/test_formats.py); a model without it is exported exactly.
+    assert run(capsys, "fit", "builtin:sshape2d", "--method", "lpvds-pqlf", "-k", "3", "--set",
+               "off_data=mixture", "-o", str(model))[0] == 0
     yml = tmp_path / "lpv.yml"
     assert run(capsys, "export", str(model), "--format", "lpvds-yaml", "-o", str(yml))[0] == 0
     X = np.random.default_rng(0).normal(size=(50, 2)) * 20

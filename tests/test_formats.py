@@ -34,14 +34,15 @@ def model():
         demos.append(np.column_stack([(1 - s) * (3 + m) * np.cos(2 * s),
                                       (1 - s) * 2 * np.sin(5 * s) + (1 - s)]) + [1.0, -2.0])
     data = Demonstrations.from_arrays(demos, dt=0.02, attractor=[1.0, -2.0])
-    return LPVDS(constraint="pqlf", n_components=3, n_init=1).fit(data), data
+    # off_data="mixture": lpvDS-lib's format holds the mixture's field only.
+    return LPVDS(constraint="pqlf", n_components=3, n_init=1, off_data="mixture").fit(data), data
 
 
 @pytest.fixture(scope="module")
 def seds(model):
     _, data = model
     with pytest.warns(Warning):  # a short solve: ConvergenceWarning at max_iter
-        return SEDS(n_components=3, max_iter=60).fit(data)
+        return SEDS(n_components=3, max_iter=60, off_data="mixture").fit(data)
 
 
 def test_yaml_round_trip_is_exact(model, tmp_path):
@@ -118,6 +119,14 @@ def test_export_rejects_other_models(model, tmp_path):
     with pytest.raises(TypeError, match="got GMRDS"):  # b_k is free in GMR: no lpvDS form
         lpvds_yaml_text(GMRDS(n_components=2).fit(data))
     m = LPVDS(constraint="qlf", n_components=2, n_init=1).fit(data)
+    # The default off-data blend (issue 14) has no lpvDS-lib form: the mixture is written.
+    text = lpvds_yaml_text(m)
+    assert "off_data='contract'" in text.split("\nname:")[0]
+    back = model_from_lpvds_yaml(text)
+    speed = np.sqrt(np.mean(np.sum(data.X_dot ** 2, axis=1)))   # β ≤ 2.5e-3 on the data
+    np.testing.assert_allclose(back.predict(data.X), m.predict(data.X), rtol=0,
+                               atol=5e-3 * speed)
+    assert back.off_data == "mixture" and back.stability_certificate().holds
     m.b_ = m.b_ + 1e-3
     with pytest.raises(ValueError, match=r"not b_k = −A_k x\*"):
         lpvds_yaml_text(m)

@@ -492,7 +492,9 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
     demos = load_builtin("pose6d")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        coupled = PoseDS().fit(demos)
+        # The position field of before issue 14's off-data blend (off_data="mixture"): with
+        # the blend the uncoupled parts of this set happen to arrive within 12 % already.
+        coupled = PoseDS(position_learner=LPVDS(off_data="mixture")).fit(demos)
     assert coupled.coupling == "time"
     data = coupled.to_dict()
     data["params"]["coupling"] = "none"

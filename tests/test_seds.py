@@ -463,8 +463,10 @@ def test_save_load_round_trip(model2d, demos2d):
 
 
 def test_far_field_sends_far_starts_straight_to_the_target(demos2d):
-    model = SEDS(n_components=3, random_state=0).fit(demos2d)
-    plain = SEDS(n_components=3, far_field=False, random_state=0).fit(demos2d)
+    # The fixed component alone (off_data="mixture": without the off-data blend, which
+    # governs far starts otherwise, see tests/test_rate.py).
+    model = SEDS(n_components=3, off_data="mixture", random_state=0).fit(demos2d)
+    plain = SEDS(n_components=3, far_field=False, off_data="mixture", random_state=0).fit(demos2d)
     # On the demonstrations the fixed component changes the fit very little ...
     def rmse(m):
         return np.sqrt(np.mean((m.predict(demos2d.X) - demos2d.X_dot) ** 2))

@@ -121,6 +121,11 @@ def _header(model: Any, far_field: bool) -> str:
         "# f(x) = (sum_k gamma_k(x) A_k) (x - attractor); matrices flattened column-major.\n"
         "# lpvDS-lib computes the densities without logarithms and uses equal weights\n"
         f"# gamma_k = 1/K where sum_k Priors_k N(x|k) < {LPVDS_LIB_UNDERFLOW:g}.\n")
+    if getattr(model, "off_data_field_", None) is not None:
+        head += ("# The stableds model blends into x_dot = -rho (x - attractor) off the\n"
+                 "# demonstrations (off_data='contract'); this file holds its mixture, the same\n"
+                 "# field on the demonstrations (certified too). Fit with off_data='mixture'\n"
+                 "# for a model whose field is this file's everywhere.\n")
     if far_field:
         return head + (
             f"# The last component is a far field (prior {FAR_WEIGHT:g}, A = mean of the others): "
@@ -180,7 +185,10 @@ def lpvds_yaml_text(model: LinearMixtureDS, *, name: str | None = None, x0_all: 
         Fitted model with b_k = −A_k x* (LPV-DS by construction, SEDS by its constraint).
         A SEDS is written with P = I, its set-wide ``margin_`` and ``constraint: "qlf"`` (its
         certificate V = ‖x − x*‖²); SEDS' far-field component, when it has one, is written as
-        one more component.
+        one more component. The off-data blend (``off_data="contract"``,
+        :class:`~stableds.ds.base.OffDataField`) has no lpvDS-lib form: the file holds the
+        mixture (the model's field on the demonstrations, certified by the same conditions)
+        and its header says so.
     name : str, optional
         Default: ``"stableds <class>"``.
     x0_all : array-like (n_demos, M), optional
@@ -353,7 +361,9 @@ def model_from_lpvds_yaml(text: str, *, source: str = "lpvDS YAML text") -> LPVD
                              f"{np.array2string(weights, precision=3)}.")
     if abs(float(weights.sum()) - 1.0) > _PRIOR_SUM_TOL:
         weights = weights / weights.sum()
-    model = LPVDS(constraint=p["constraint"])
+    model = LPVDS(constraint=p["constraint"], off_data="mixture")  # lpvDS-lib's field
+    for name, value in LPVDS.OFF_DATA_LEGACY.items():
+        setattr(model, name, value)
     model.P_ = p["P"]
     model.margin_ = p["margin"]
     for name, value in (("weights_", weights), ("means_", p["means"]),
