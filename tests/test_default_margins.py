@@ -90,3 +90,16 @@ def test_duration_margin_without_times_estimates_duration():
     demos = Demonstrations.from_arrays([X], [X_dot], times=[np.array([0.0, 1.0, 4.0])],
                                        attractor=np.zeros(2))
     assert duration_margin(X, X_dot, np.zeros(2), demos) == pytest.approx(RATE_PER_DURATION / 4.0)
+
+
+@pytest.mark.parametrize(("space", "time"), [(1e-3, 10.0), (1e3, 0.1)])
+def test_off_data_field_depends_only_on_the_demonstrations(base_demos, space, time):
+    """ρ·T, the support (in units of the data) and the widths scale with the data."""
+    def field(demos):
+        return LPVDS(constraint="qlf", n_components=2).fit(demos).off_data_field_
+    far, far2 = field(base_demos), field(_rescaled(base_demos, space, time))
+    T, T2 = _duration(base_demos), _duration(_rescaled(base_demos, space, time))
+    assert far2.rate * T2 == pytest.approx(far.rate * T, rel=1e-9)
+    assert far.rate * T >= 10 * RATE_PER_DURATION * (1 - 1e-12)   # OFF_DATA_RATE × floor
+    np.testing.assert_allclose(far2.points, far.points * space, rtol=1e-9)
+    np.testing.assert_allclose(far2.widths, far.widths * space, rtol=1e-9)

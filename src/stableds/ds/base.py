@@ -813,6 +813,9 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     A_ : ndarray (K, d, d)
     b_ : ndarray (K, d)
     attractor_ : ndarray (d,)
+    off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
+        SEDS and LPV-DS only: the off-data field (:class:`OffDataField`) the velocities blend
+        into away from the demonstrations (M = 0: none, ``off_data="mixture"``).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
@@ -926,7 +929,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         return out
 
     def responsibilities(self, X: Any) -> np.ndarray:
-        """Scheduling weights γ_k(x), shape (n, K)."""
+        """Scheduling weights γ_k(x) of the mixture, shape (n, K) (an off-data field's β(x)
+        is applied on top of them, see :class:`OffDataField`)."""
         check_is_fitted(self, self._state_attributes)
         pts, _ = as_points(X, "X", self.attractor_.shape[0])
         return mixture_gamma(pts, self._cache)
