@@ -665,10 +665,23 @@ def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np
     widths : ndarray (M,)
         h_m > 0.
     """
-    sq = (np.sum(X * X, axis=1)[:, None] - 2.0 * X @ points.T
-          + np.sum(points * points, axis=1)[None, :])
-    density = np.exp(-np.maximum(sq, 0.0) / (2.0 * widths ** 2))
-    return np.exp(-OFF_DATA_GAIN * density.sum(axis=1))
+    return _off_data_weight(X, *_off_data_terms(points, widths))
+
+
+def _off_data_terms(points: np.ndarray, widths: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, ‖p_m‖², 1/2h_m²): what :func:`off_data_weight` needs, computed once."""
+    points = np.ascontiguousarray(points, dtype=float)
+    return points, np.sum(points * points, axis=1), 0.5 / np.asarray(widths, dtype=float) ** 2
+
+
+def _off_data_weight(X: np.ndarray, points: np.ndarray, p2: np.ndarray, inv: np.ndarray
+                     ) -> np.ndarray:
+    sq = np.sum(X * X, axis=1)[:, None] - 2.0 * (X @ points.T) + p2
+    np.maximum(sq, 0.0, out=sq)
+    sq *= -inv
+    np.exp(sq, out=sq)
+    return np.exp(-OFF_DATA_GAIN * sq.sum(axis=1))
 
 
 def state_array(model: Any, name: str, *, ndim: int | None = None,
@@ -968,7 +981,7 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
         "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
         "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
         "off_data": None if off_data is None else (
-            np.ascontiguousarray(off_data.points - center), np.asarray(off_data.widths),
+            *_off_data_terms(off_data.points - center, off_data.widths),
             float(off_data.rate), np.asarray(attractor, dtype=float)),
     }
 
@@ -1023,8 +1036,8 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
         out += M[j::d] * XT[j]
     out /= total
     if cache["off_data"] is not None:
-        points, widths, rate, target = cache["off_data"]
-        beta = off_data_weight(F[len(cache["iu"]):-1].T, points, widths)
+        points, p2, inv, rate, target = cache["off_data"]
+        beta = _off_data_weight(F[len(cache["iu"]):-1].T, points, p2, inv)
         out += beta * (-rate * (XT - target[:, None]) - out)
     return out.T
 
@@ -1038,8 +1051,10 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     d = cache["d"]
     out = ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
     if cache["off_data"] is not None:
-        points, widths, rate, target = cache["off_data"]
-        beta = off_data_weight(y[None], points, widths)[0]
+        points, p2, inv, rate, target = cache["off_data"]
+        sq = (y @ y) - 2.0 * (points @ y) + p2
+        np.maximum(sq, 0.0, out=sq)
+        beta = np.exp(-OFF_DATA_GAIN * np.exp(-inv * sq).sum())
         out += beta * (-rate * (x - target) - out)
     return out
 
