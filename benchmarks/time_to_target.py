@@ -22,6 +22,9 @@ The measured times come from :func:`stableds.metrics.arrival_times`, the functio
 within 0.5 cm from the 9 thesis demo starts and (30,10,20), (-20,25,-10), (5,-40,30) (the
 thesis arm criterion: every one within 20 s).
 
+``--set METHOD:off_data=mixture`` measures a method without the off-data field
+(:class:`stableds.ds.base.OffDataField`), the field before it was added.
+
 Usage::
 
     python benchmarks/time_to_target.py --methods seds,lpvds-pqlf [--shapes Sshape,heee]
