@@ -211,7 +211,11 @@ def test_downloads(app, client, lpv_fit, tmp_path):
     assert doc["K"] == 3 and doc["M"] == 2
     path = tmp_path / "m.yaml"
     path.write_bytes(resp.data)
-    assert np.allclose(load_lpvds_yaml(path).predict(X), model.predict(X))
+    # The file holds the mixture: the default off-data blend (issue 14) has no lpvDS-lib form.
+    from stableds.ds.base import mixture_cache, mixture_velocity
+    mixture = mixture_velocity(X, mixture_cache(model.weights_, model.means_, model.covariances_,
+                                                model.A_, model.b_))
+    assert np.allclose(load_lpvds_yaml(path).predict(X), mixture)
 
 
 def test_gmr_has_no_certificate_and_no_yaml(client, sshape):
