@@ -211,11 +211,15 @@ def test_downloads(app, client, lpv_fit, tmp_path):
     assert doc["K"] == 3 and doc["M"] == 2
     path = tmp_path / "m.yaml"
     path.write_bytes(resp.data)
-    # The file holds the mixture: the default off-data blend (issue 14) has no lpvDS-lib form.
+    assert np.allclose(load_lpvds_yaml(path).predict(X), _mixture_field(model, X))
+
+
+def _mixture_field(model, X):
+    """The model's mixture without its off-data blend (issue 14), which has no lpvDS-lib form:
+    what a YAML download holds."""
     from stableds.ds.base import mixture_cache, mixture_velocity
-    mixture = mixture_velocity(X, mixture_cache(model.weights_, model.means_, model.covariances_,
-                                                model.A_, model.b_))
-    assert np.allclose(load_lpvds_yaml(path).predict(X), mixture)
+    return mixture_velocity(X, mixture_cache(model.weights_, model.means_, model.covariances_,
+                                             model.A_, model.b_))
 
 
 def test_gmr_has_no_certificate_and_no_yaml(client, sshape):
@@ -247,7 +251,8 @@ def test_seds_exports_lpvds_yaml(app, client, sshape, tmp_path):
     path = tmp_path / "seds.yaml"
     path.write_bytes(yaml_resp.data)
     X = np.array([[3.0, 20.0], [-15.0, 7.5], [-300.0, 400.0]])
-    assert np.allclose(load_lpvds_yaml(path).predict(X), model.predict(X), rtol=1e-9, atol=1e-12)
+    assert np.allclose(load_lpvds_yaml(path).predict(X), _mixture_field(model, X), rtol=1e-9,
+                       atol=1e-12)
 
 
 def test_damm_reports_sweeps_and_saves(app, client, sshape):
