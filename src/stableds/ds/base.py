@@ -13,13 +13,14 @@ Conventions
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
 
 from .._progress import ProgressCallback, reporting
-from .._validation import as_float_array, as_points, check_is_fitted
+from .._validation import as_float_array, as_points, check_is_fitted, check_option
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic, smoothing_temperature
@@ -620,6 +621,170 @@ def resample_by_arc_length(path: np.ndarray, spacing: float) -> np.ndarray:
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     grid = np.arange(0.0, s[-1] + 0.5 * spacing, spacing)
     return np.column_stack([np.interp(grid, s, path[:, j]) for j in range(path.shape[1])])
+#: ``off_data="contract"`` (SEDS, LPV-DS): the data-support kernel around a training point p
+#: has the width h(p) = OFF_DATA_WIDTH · max(‖p − x*‖, OFF_DATA_CORE · R), R the RMS distance
+#: of the training points to x*: a tube around the demonstrations that narrows, in
+#: proportion, towards the target ...
+OFF_DATA_WIDTH = 0.05
+#: ... down to this share of R ...
+OFF_DATA_CORE = 0.05
+#: ... and the gain G of the blend weight β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)).
+OFF_DATA_GAIN = 10.0
+#: ... its rate ρ is at least OFF_DATA_RATE times the default rate floor
+#: (:func:`duration_margin`, 0.3 / T): 3 / T, so that a start 50 tolerances away needs
+#: at most ln(50)/3 ≈ 1.3 T on it ...
+OFF_DATA_RATE = 10.0
+#: Settings of ``off_data``: blend towards the contracting linear system off the
+#: demonstrations, or the mixture's own field everywhere (the field before issue 14).
+OFF_DATA_MODES = ("contract", "mixture")
+#: Most support points kept (more are thinned evenly; bounds the cost of an evaluation).
+OFF_DATA_MAX_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class OffDataField:
+    """The field off the demonstrations: ẋ = −rate·(x − x*), blended in by β(x).
+
+    f(x) = (1 − β(x))·Σ_k γ_k(x)(A_k x + b_k) + β(x)·A_0(x − x*), A_0 = −``rate``·I,
+    β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)) with the support ``points`` p_m (M, d) and
+    their ``widths`` h_m (M,) (see :func:`off_data_weight`).
+    """
+
+    points: np.ndarray
+    widths: np.ndarray
+    rate: float
+
+
+def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float) -> np.ndarray:
+    """h(p) = ``OFF_DATA_WIDTH`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,)."""
+    r = np.linalg.norm(points - attractor, axis=1)
+    return OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale)
+
+
+def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Training points thinned so that every one lies within the width of a kept one.
+
+    Greedy, nearest the target first: a point is kept when no kept point p lies within
+    h(p) (:func:`support_widths`) of it. At most ``OFF_DATA_MAX_POINTS`` are kept (beyond,
+    evenly spaced in that order, each widened to reach the training points nearest to it).
+
+    Parameters
+    ----------
+    X : ndarray (N, d)
+    attractor : ndarray (d,)
+    scale : float
+        R > 0, the RMS distance of the training points to the attractor.
+
+    Returns
+    -------
+    points : ndarray (M, d), M ≤ N
+    widths : ndarray (M,)
+    """
+    order = np.argsort(np.linalg.norm(X - attractor, axis=1), kind="stable")
+    Xs = X[order]
+    hs = support_widths(Xs, attractor, scale)
+    kept = np.empty_like(Xs)
+    kept_h = np.empty(len(Xs))
+    m = 0
+    for x, h in zip(Xs, hs, strict=True):
+        if m and np.any(np.sum((kept[:m] - x) ** 2, axis=1) <= kept_h[:m] ** 2):
+            continue
+        kept[m], kept_h[m] = x, h
+        m += 1
+    if m <= OFF_DATA_MAX_POINTS:
+        return np.ascontiguousarray(kept[:m]), kept_h[:m].copy()
+    idx = np.linspace(0, m - 1, OFF_DATA_MAX_POINTS).round().astype(int)
+    points, widths = np.ascontiguousarray(kept[idx]), kept_h[idx].copy()
+    # Fewer points than the rule asks for: widen each to reach the points nearest to it, so
+    # that every training point stays within the width of a kept one.
+    p2 = np.sum(points * points, axis=1)
+    for start in range(0, len(X), 1024):
+        block = X[start:start + 1024]
+        sq = np.maximum(np.sum(block * block, axis=1)[:, None] - 2.0 * block @ points.T
+                        + p2, 0.0) / widths ** 2
+        nearest = np.argmin(sq, axis=1)
+        reach = np.sqrt(sq[np.arange(len(block)), nearest]) * widths[nearest]
+        np.maximum.at(widths, nearest, reach)
+    return points, widths
+
+
+def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
+                   margin: float, P: np.ndarray | None = None,
+                   demos: Demonstrations | None = None) -> OffDataField:
+    """The certified off-data field of a QLF / P-QLF mixture fitted on (X, X_dot).
+
+    The rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
+    ``OFF_DATA_RATE`` · :func:`duration_margin` (3 / T) if that is larger, and raised where
+    needed so that A_0 = −ρI meets the mixture's margin: A_0ᵀP + PA_0 = −2ρP ⪯ −margin·I
+    needs ρ ≥ margin / (2 λ_min(P)); it is set to at least margin / λ_min(P). Since every
+    convex combination of systems that satisfy A_kᵀP + PA_k ⪯ −ε I satisfies it too, the
+    blend keeps the certificate (Khansari-Zadeh & Billard 2011, "Learning Stable Nonlinear
+    Dynamical Systems With Gaussian Mixture Models"; Figueroa & Billard 2018, "A
+    Physically-Consistent Bayesian Non-Parametric Mixture Model for Dynamical System
+    Learning"), and its rate is counted in the certificate's
+    (:meth:`LinearMixtureDS.field_systems`).
+
+    Parameters
+    ----------
+    X, X_dot : ndarray (N, d)
+    attractor : ndarray (d,)
+    margin : float
+        ε of the certificate (1/time).
+    P : ndarray (d, d), optional
+        Lyapunov matrix; None is the identity (QLF).
+    demos : Demonstrations, optional
+        Their longest duration T (see :func:`duration_margin`).
+
+    Returns
+    -------
+    OffDataField
+    """
+    E = X - attractor
+    s_x = float(np.sqrt(np.mean(np.sum(E ** 2, axis=1)))) or 1.0
+    s_v = float(np.sqrt(np.mean(np.sum(X_dot ** 2, axis=1))))
+    min_eig = 1.0 if P is None else float(np.linalg.eigvalsh(P).min())
+    rate = max(s_v / s_x, OFF_DATA_RATE * duration_margin(X, X_dot, attractor, demos),
+               float(margin) / min_eig)
+    points, widths = support_points(X, attractor, s_x)
+    return OffDataField(points=points, widths=widths, rate=rate)
+
+
+def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)), G = ``OFF_DATA_GAIN``, shape (n,).
+
+    A smooth measure of how far x is from the demonstrations, relative to its distance to
+    the target: the kernel sum is ≥ e^(−1/2) within h_m of a support point, so β ≤
+    e^(−G/√e) ≈ 2e-3 on every training point (see :func:`support_points`); β = ½ about
+    2.3 h from an isolated point and → 1 beyond ~4 h. Unlike the scheduling mixture's
+    density, it does not stay high where a wide component spans the space between
+    demonstrations, and near the target, where the demonstrations converge, a start a few
+    widths to the side of every demonstration counts as off them.
+
+    Parameters
+    ----------
+    X : ndarray (n, d)
+    points : ndarray (M, d)
+    widths : ndarray (M,)
+        h_m > 0.
+    """
+    return _off_data_weight(X, *_off_data_terms(points, widths))
+
+
+def _off_data_terms(points: np.ndarray, widths: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, ‖p_m‖², 1/2h_m²): what :func:`off_data_weight` needs, computed once."""
+    points = np.ascontiguousarray(points, dtype=float)
+    return points, np.sum(points * points, axis=1), 0.5 / np.asarray(widths, dtype=float) ** 2
+
+
+def _off_data_weight(X: np.ndarray, points: np.ndarray, p2: np.ndarray, inv: np.ndarray
+                     ) -> np.ndarray:
+    sq = np.sum(X * X, axis=1)[:, None] - 2.0 * (X @ points.T) + p2
+    np.maximum(sq, 0.0, out=sq)
+    sq *= -inv
+    np.exp(sq, out=sq)
+    return np.exp(-OFF_DATA_GAIN * sq.sum(axis=1))
 
 
 def state_array(model: Any, name: str, *, ndim: int | None = None,
@@ -770,12 +935,22 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     b_ : ndarray (K, d)
     attractor_ : ndarray (d,)
     temperature_ : float          τ ≥ 1 of the scheduling weights (files without it: 1)
+    off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
+        SEDS and LPV-DS only: the off-data field (:class:`OffDataField`) the velocities blend
+        into away from the demonstrations (M = 0: none, ``off_data="mixture"``).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "weights_", "means_", "covariances_", "A_", "b_", "attractor_", "temperature_")
     _legacy_state: ClassVar[dict[str, Any]] = {"temperature_": 1.0}
     _legacy_params: ClassVar[dict[str, Any]] = {"temperature": 1.0}
+    #: The learned fields of the ``off_data`` setting (:class:`OffDataField`); the certified
+    #: mixtures (SEDS, LPV-DS) add them to ``_state_attributes``, and files written before
+    #: it existed load with ``OFF_DATA_LEGACY`` (and ``off_data="mixture"``).
+    OFF_DATA_STATE: ClassVar[tuple[str, ...]] = (
+        "off_data_points_", "off_data_widths_", "off_data_rate_")
+    OFF_DATA_LEGACY: ClassVar[dict[str, Any]] = {
+        "off_data_points_": [], "off_data_widths_": [], "off_data_rate_": 0.0}
 
     @property
     def n_components_(self) -> int:
@@ -783,9 +958,17 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         return int(len(self.weights_))
 
     def _set_mixture(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray, *,
+                     A: np.ndarray, b: np.ndarray, attractor: np.ndarray,
+                     off_data: OffDataField | None = None, *,
                      temperature: float = 1.0) -> None:
         self.temperature_ = float(temperature)
+        if "off_data_points_" in self._state_attributes:
+            d = np.shape(attractor)[0]
+            self.off_data_points_ = (np.zeros((0, d)) if off_data is None
+                                     else np.asarray(off_data.points, dtype=float))
+            self.off_data_widths_ = (np.zeros(0) if off_data is None
+                                     else np.asarray(off_data.widths, dtype=float))
+            self.off_data_rate_ = 0.0 if off_data is None else float(off_data.rate)
         self.weights_ = np.asarray(weights, dtype=float)
         self.means_ = np.asarray(means, dtype=float)
         self.covariances_ = np.asarray(covariances, dtype=float)
@@ -809,6 +992,51 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             raise ModelFileError(f"{type(self).__name__} field 'temperature_' must be a finite "
                                  f"number ≥ 1; got {tau!r}. The file was edited or is "
                                  "corrupted.")
+        if "off_data_points_" in self._state_attributes:
+            self._check_off_data_state(d)
+
+    def _check_off_data_state(self, d: int) -> None:
+        """The ``off_data`` fields: M ≥ 1 support points (M, d), width and rate > 0 with
+        ``off_data="contract"``; none (M = 0) with ``"mixture"``."""
+        mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
+        pts = np.asarray(self.off_data_points_, dtype=float)
+        self.off_data_points_ = pts.reshape(0, d) if pts.size == 0 else pts
+        state_array(self, "off_data_points_", ndim=2)
+        M, width_d = self.off_data_points_.shape
+        widths = state_array(self, "off_data_widths_", shape=(M,))
+        rate = float(state_array(self, "off_data_rate_", shape=()))
+        contract_ok = M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
+        ok = contract_ok if mode == "contract" else M == 0
+        if not ok:
+            raise ModelFileError(
+                f"{type(self).__name__} with off_data={mode!r} needs "
+                + (f"support points of shape (M ≥ 1, {d}), positive widths and rate"
+                    if mode == "contract" else "no support points")
+                + f"; got points of shape {self.off_data_points_.shape}, widths "
+                f"{np.array2string(widths, precision=3, threshold=4)}, rate "
+                f"{rate!r}. The file was edited or is corrupted.")
+
+    @property
+    def off_data_field_(self) -> OffDataField | None:
+        """The blend off the demonstrations, or None (``off_data="mixture"``, GMR)."""
+        pts = getattr(self, "off_data_points_", None)
+        if pts is None or len(pts) == 0:
+            return None
+        return OffDataField(points=np.asarray(pts, dtype=float),
+                            widths=np.asarray(self.off_data_widths_, dtype=float),
+                            rate=float(self.off_data_rate_))
+
+    def field_systems(self) -> tuple[np.ndarray, np.ndarray]:
+        """The linear systems the field blends, (A (K', d, d), b (K', d)): the mixture's, and
+        with an off-data field its A_0 = −ρI, b_0 = ρx* last (K' = K + 1). A certificate of
+        these holds for the whole field, since every value of f is a convex combination."""
+        check_is_fitted(self, self._state_attributes)
+        far = self.off_data_field_
+        if far is None:
+            return self.A_, self.b_
+        d = self.attractor_.shape[0]
+        return (np.concatenate([self.A_, -far.rate * np.eye(d)[None]]),
+                np.vstack([self.b_, far.rate * self.attractor_]))
 
     def _after_load(self) -> None:
         for name in self._state_attributes:
@@ -816,7 +1044,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             if isinstance(value, (list, tuple)):
                 setattr(self, name, np.asarray(value, dtype=float))
         self._cache = mixture_cache(self.weights_, self.means_, self.covariances_, self.A_,
-                                    self.b_, temperature=float(self.temperature_))
+                                    self.b_, temperature=float(self.temperature_),
+                                    off_data=self.off_data_field_, attractor=self.attractor_)
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         n = X.shape[0]
@@ -831,14 +1060,17 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
         return out
 
     def responsibilities(self, X: Any) -> np.ndarray:
-        """Scheduling weights γ_k(x), shape (n, K)."""
+        """Scheduling weights γ_k(x) of the mixture, shape (n, K) (an off-data field's β(x)
+        is applied on top of them, see :class:`OffDataField`)."""
         check_is_fitted(self, self._state_attributes)
         pts, _ = as_points(X, "X", self.attractor_.shape[0])
         return mixture_gamma(pts, self._cache)
 
 
 def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                  A: np.ndarray, b: np.ndarray, *, temperature: float = 1.0) -> dict[str, Any]:
+                  A: np.ndarray, b: np.ndarray, *, temperature: float = 1.0,
+                  off_data: OffDataField | None = None,
+                  attractor: np.ndarray | None = None) -> dict[str, Any]:
     """Precompute the matrices that make evaluation a few matrix products.
 
     With y = x − c (c the mean of the component means, which keeps the numbers small),
@@ -852,6 +1084,8 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
     (features, points) so that every reduction over components runs along contiguous rows.
     ``temperature`` τ divides the log-weights: γ_k ∝ (π_k N(x | k))^(1/τ), the tempered
     posterior of :func:`~stableds.math.gaussian.log_responsibilities`.
+    With ``off_data`` (and the ``attractor``) the velocities blend into the off-data field
+    (:class:`OffDataField`); the support points are stored relative to c as well.
     """
     K, d = means.shape
     center = means.mean(axis=0)
@@ -868,6 +1102,9 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
         "W": np.ascontiguousarray(W),                                  # (K, n_features)
         "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
         "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
+        "off_data": None if off_data is None else (
+            *_off_data_terms(off_data.points - center, off_data.widths),
+            float(off_data.rate), np.asarray(attractor, dtype=float)),
     }
 
 
@@ -907,7 +1144,8 @@ def mixture_gamma(X: np.ndarray, cache: dict) -> np.ndarray:
 
 
 def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
-    """f(x) = Σ_k γ_k(x)(A_k x + b_k), shape (n, d).
+    """f(x) = Σ_k γ_k(x)(A_k x + b_k), shape (n, d), blended into the off-data field when
+    the cache has one (:class:`OffDataField`).
 
     Σ_k γ_k A_k is formed first (one product), then applied to x, which costs d² per point
     instead of K·d².
@@ -920,6 +1158,10 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
     for j in range(d):
         out += M[j::d] * XT[j]
     out /= total
+    if cache["off_data"] is not None:
+        points, p2, inv, rate, target = cache["off_data"]
+        beta = _off_data_weight(F[len(cache["iu"]):-1].T, points, p2, inv)
+        out += beta * (-rate * (XT - target[:, None]) - out)
     return out.T
 
 
@@ -930,7 +1172,14 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     logw = cache["W"] @ F
     e = np.exp(logw - logw.max())
     d = cache["d"]
-    return ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
+    out = ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
+    if cache["off_data"] is not None:
+        points, p2, inv, rate, target = cache["off_data"]
+        sq = (y @ y) - 2.0 * (points @ y) + p2
+        np.maximum(sq, 0.0, out=sq)
+        beta = np.exp(-OFF_DATA_GAIN * np.exp(-inv * sq).sum())
+        out += beta * (-rate * (x - target) - out)
+    return out
 
 
 _ONE = np.ones(1)
