@@ -114,8 +114,9 @@ def test_bad_temperature_settings_are_refused_with_the_name(bad):
 @pytest.fixture(scope="module")
 def worm_models():
     demos = load_lasa("Worm", subsample=2)
-    plain = LPVDS().fit(demos)  # default: the plain posterior
-    smooth = LPVDS(temperature="auto").fit(demos)
+    # off_data="mixture": the reference fields below are the bare mixtures.
+    plain = LPVDS(off_data="mixture").fit(demos)  # default: the plain posterior
+    smooth = LPVDS(temperature="auto", off_data="mixture").fit(demos)
     return demos, plain, smooth
 
 
