@@ -29,13 +29,14 @@ import warnings
 import numpy as np
 
 from stableds.data import load_builtin, load_lasa
+from stableds.ds.base import TURN_LIMIT_DEG, corner_steps
 from stableds.methods import make_model
 from stableds.metrics import field_turn_along, path_turn
 
-LIMIT_DEG = 20.0
+LIMIT_DEG = TURN_LIMIT_DEG
 STEP_MM = 1.0
 EXCLUDE_MM = 2.0
-CORNER_MM = 2.0
+CORNER_STEPS = 2  # steps of STEP_MM
 SHAPES = ("Angle", "CShape", "Sshape", "Snake", "Worm")
 METHODS = ("gmr", "seds", "lpvds-pqlf", "lpvds-damm-pqlf")
 
@@ -46,16 +47,6 @@ def _datasets(shapes: list[str]):
     yield "builtin:thesis3d", load_builtin("thesis3d"), 0.1    # centimetres
     pose = load_builtin("pose6d")
     yield "builtin:pose6d (position)", pose.position_demos(), 1e-3  # metres
-
-
-def _corner_mask(demo_turn: np.ndarray, n_steps: int) -> np.ndarray:
-    """Field step i (points i, i+1) lies at a corner when the demo turns > LIMIT_DEG at any
-    resampled point within CORNER_MM (demo angle j is the turn at point j + 1)."""
-    w = int(round(CORNER_MM / STEP_MM))
-    corner = np.zeros(n_steps, dtype=bool)
-    for i in np.flatnonzero(np.nan_to_num(demo_turn) > LIMIT_DEG):
-        corner[max(0, i + 1 - w - 1):i + 1 + w] = True
-    return corner
 
 
 def main() -> None:
@@ -97,7 +88,8 @@ def main() -> None:
                     a = field_turn_along(model, demo, step=STEP_MM * mm,
                                          exclude_radius=EXCLUDE_MM * mm)[0]
                     turns.append(a)
-                    outside.append(np.where(_corner_mask(dt, len(a)), np.nan, a))
+                    corner = corner_steps(dt, len(a), window=CORNER_STEPS)
+                    outside.append(np.where(corner, np.nan, a))
                 turns, outside = np.concatenate(turns), np.concatenate(outside)
                 over_out = int(np.sum(outside > LIMIT_DEG))
                 fails += over_out

@@ -11,15 +11,22 @@ from scipy.special import softmax
 
 from stableds import GMRDS, LPVDS, SEDS
 from stableds.data import load_lasa
-from stableds.ds.base import check_temperature, mixture_cache, mixture_gamma
+from stableds.ds.base import (
+    TURN_STEP_FRACTION,
+    check_temperature,
+    corner_steps,
+    field_turn_excess,
+    mixture_cache,
+    mixture_gamma,
+    resample_by_arc_length,
+    scheduling_temperature,
+)
 from stableds.exceptions import ModelFileError
 from stableds.formats import lpvds_yaml_text, model_from_lpvds_yaml
 from stableds.io import model_from_json, model_to_json
 from stableds.math.gaussian import (
     gaussian_log_pdf,
     log_responsibilities,
-    responsibility_switch_rate,
-    smoothing_temperature,
     tempered_mixture,
 )
 from stableds.math.lyapunov import lyapunov_derivative
@@ -70,35 +77,77 @@ def test_tempering_flattens_the_weights():
     assert entropy[0] < entropy[1] < entropy[2] <= np.log(len(w)) + 1e-12
 
 
-def test_switch_rate_is_the_directional_derivative_of_the_weights():
-    rng = np.random.default_rng(2)
-    w, mu, cov = _mixture(rng)
-    X = rng.normal(size=(30, 3)) * 2.0
-    t = rng.normal(size=(30, 3))
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    h = 1e-6
-    for tau in (1.0, 4.0):
-        g_plus = np.exp(log_responsibilities(X + h * t, w, mu, cov, temperature=tau))
-        g_minus = np.exp(log_responsibilities(X - h * t, w, mu, cov, temperature=tau))
-        numeric = 0.5 * np.abs((g_plus - g_minus) / (2 * h)).sum(axis=1)
-        rate = responsibility_switch_rate(X, t, w, mu, cov, temperature=tau)
-        np.testing.assert_allclose(rate, numeric, rtol=1e-5, atol=1e-9)
+def _two_systems_on_a_line(sharp: float):
+    """Two components at x = ∓5 on the x axis, A_1 pointing along the path, A_2 turned by
+    60°, variance ``sharp`` (small: a step-shaped switch); a straight path through both."""
+    c, s = np.cos(np.pi / 3), np.sin(np.pi / 3)
+    rot = np.array([[c, -s], [s, c]])
+    A = np.stack([-np.eye(2), -rot])
+    means = np.array([[-5.0, 0.0], [5.0, 0.0]])
+    covs = np.stack([sharp * np.eye(2)] * 2)
+    attractor = np.array([40.0, 0.0])
+    b = -np.einsum("kij,j->ki", A, attractor)
+    path = resample_by_arc_length(np.array([[-20.0, 0.0], [20.0, 0.0]]), 0.4)
+    return np.array([0.5, 0.5]), means, covs, A, b, attractor, path
 
 
-def test_smoothing_temperature_of_two_components_on_a_line():
-    # Two equal 1-D Gaussians at ±a with variance s²: the log-odds are 2a x / (s² τ), so the
-    # sharpest switch rate γ(1 − γ) · 2a / (s² τ) is a / (2 s² τ) (at x = 0):
-    # τ = a · length / (2 s²) exactly.
-    a, s2, length = 5.0, 0.25, 2.0
-    w, mu, cov = np.array([0.5, 0.5]), np.array([[-a], [a]]), np.full((2, 1, 1), s2)
-    x = np.linspace(-2 * a, 2 * a, 4001)[:, None]
-    t = np.ones_like(x)
-    tau = smoothing_temperature(x, t, w, mu, cov, switch_length=length)
-    assert tau == pytest.approx(a * length / (2 * s2), rel=1e-4)
-    rate = responsibility_switch_rate(x, t, w, mu, cov, temperature=tau)
-    assert rate.max() * length <= 1.0 + 1e-9
-    # Already slow enough: the posterior itself.
-    assert smoothing_temperature(x, t, w, mu, cov, switch_length=0.01) == 1.0
+def test_field_turn_excess_counts_a_sharp_switch_and_exempts_corners():
+    w, mu, cov, A, b, x_star, path = _two_systems_on_a_line(0.5)
+    cache = mixture_cache(w, mu, cov, A, b)
+    field = lambda X: np.einsum("nk,nkd->nd", mixture_gamma(X, cache),  # noqa: E731
+                                np.einsum("kde,ne->nkd", A, X) + b[None])
+    n_over, worst = field_turn_excess(field, [path], x_star)
+    assert n_over >= 1 and worst > 20.0
+    # A field that follows the path's own corner is not counted there ...
+    corner = resample_by_arc_length(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]), 1.0)
+    follow = lambda X: np.vstack([np.diff(X, axis=0), np.diff(X, axis=0)[-1:]])  # noqa: E731
+    assert field_turn_excess(follow, [corner], np.array([100.0, 100.0])) == (0, 0.0)
+    # ... and the exempt steps are the ones within 2 steps of the corner point (index 10).
+    steps = corner_steps(np.array([0.0] * 8 + [90.0] + [0.0] * 9), 19, window=2)
+    np.testing.assert_array_equal(np.flatnonzero(steps), [6, 7, 8, 9, 10])
+
+
+def _field(w, mu, cov, A, b, tau=1.0):
+    c = mixture_cache(w, mu, cov, A, b, temperature=tau)
+    return lambda X: np.einsum("nk,nkd->nd", mixture_gamma(X, c),
+                               np.einsum("kde,ne->nkd", A, X) + b[None])
+
+
+def test_auto_tempers_only_as_far_as_the_turn_check_needs(monkeypatch):
+    w, mu, cov, A, b, x_star, path = _two_systems_on_a_line(0.5)
+
+    class Demos:
+        positions = [path]
+
+    # Velocities the field matches equally badly at every τ (the RMSE budget off).
+    X, V = path, np.zeros_like(path)
+    monkeypatch.setattr("stableds.ds.base.TEMPERATURE_RMSE_BUDGET", np.inf)
+    tau = scheduling_temperature("auto", X, V, x_star, Demos, w, mu, cov, A, b)
+    assert tau > 1.0
+    dense = [resample_by_arc_length(path, TURN_STEP_FRACTION * 40.0)]  # the path is 40 long
+    assert field_turn_excess(_field(w, mu, cov, A, b, tau), dense, x_star)[0] == 0
+    # ... the smallest τ of the ladder that passes.
+    assert field_turn_excess(_field(w, mu, cov, A, b, tau / 1.5), dense, x_star)[0] > 0
+    # The same sharp switch between systems that agree: nothing to smooth, τ = 1.
+    A_same = np.stack([A[0], A[0]])
+    b_same = -np.einsum("kij,j->ki", A_same, x_star)
+    assert scheduling_temperature("auto", X, V, x_star, Demos, w, mu, cov, A_same,
+                                  b_same) == 1.0
+    # No demonstrations to follow, or a number: as given.
+    assert scheduling_temperature("auto", X, V, x_star, None, w, mu, cov, A, b) == 1.0
+    assert scheduling_temperature(3.0, X, V, x_star, Demos, w, mu, cov, A, b) == 3.0
+
+
+def test_auto_keeps_the_training_rmse_within_the_budget():
+    # Velocities = the τ = 1 field: any tempering moves away from them; with a 5 % budget on
+    # an RMSE of 0 no τ > 1 is allowed, and the sharp switch stays.
+    w, mu, cov, A, b, x_star, path = _two_systems_on_a_line(0.5)
+
+    class Demos:
+        positions = [path]
+
+    V = _field(w, mu, cov, A, b)(path)
+    assert scheduling_temperature("auto", path, V, x_star, Demos, w, mu, cov, A, b) == 1.0
 
 
 @pytest.mark.parametrize("bad", [0.5, 0.0, -2.0, float("nan"), float("inf"), "smooth", True,
@@ -145,7 +194,15 @@ def test_auto_smoothing_lowers_the_turn_along_the_demos(worm_models):
                    for p in demos.positions)
 
     assert peak(plain) > 25.0          # the sharp switch of the plain posterior
-    assert peak(smooth) < 20.0
+    assert peak(smooth) < 0.95 * peak(plain)
+    # The rule's own check (steps of 1/60 of the mean arc length, corners exempt) fails at
+    # τ = 1 and passes at the chosen τ; τ is applied after the fit: the same A_k.
+    step = TURN_STEP_FRACTION * np.mean([np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))
+                                         for p in demos.positions])
+    paths = [resample_by_arc_length(p, step) for p in demos.positions]
+    assert field_turn_excess(plain.predict, paths, plain.attractor_)[0] > 0
+    assert field_turn_excess(smooth.predict, paths, smooth.attractor_)[0] == 0
+    np.testing.assert_array_equal(plain.A_, smooth.A_)
     # ... and it is the weights that changed: same mixture, tempered.
     np.testing.assert_array_equal(plain.means_, smooth.means_)
     g_plain, g_smooth = plain.responsibilities(demos.X), smooth.responsibilities(demos.X)

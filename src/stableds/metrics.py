@@ -23,7 +23,7 @@ from ._validation import (
     check_random_state,
 )
 from .demos import Demonstrations
-from .ds.base import resample_by_arc_length
+from .ds.base import resample_by_arc_length, turn_angles
 from .ds.spaces import PoseSpace
 from .exceptions import DataError
 from .math import quaternion as quat
@@ -975,7 +975,7 @@ def field_turn_along(model: Any, path: Any, *, step: float, exclude_radius: floa
         ``step`` is not positive.
     """
     points = _arc_length_samples(path, step)
-    angles = _turn_angles(np.asarray(model.predict(points), dtype=float))
+    angles = turn_angles(np.asarray(model.predict(points), dtype=float))
     if exclude_radius > 0:
         near = np.linalg.norm(points - np.asarray(model.attractor_, float), axis=1) \
             < exclude_radius
@@ -1015,7 +1015,7 @@ def path_turn(path: Any, *, step: float, target: Any = None, exclude_radius: flo
         ``step`` is not positive.
     """
     points = _arc_length_samples(path, step)
-    angles = _turn_angles(np.diff(points, axis=0))
+    angles = turn_angles(np.diff(points, axis=0))
     if exclude_radius > 0 and target is not None:
         near = np.linalg.norm(points - as_float_array(target, "target", ndim=1), axis=1) \
             < exclude_radius
@@ -1030,11 +1030,3 @@ def _arc_length_samples(path: Any, step: float) -> np.ndarray:
         raise DataError("path must hold at least two distinct points (T >= 2, positive length).")
     return resample_by_arc_length(P, step)
 
-
-def _turn_angles(V: np.ndarray) -> np.ndarray:
-    """Angles in degrees between consecutive rows of V (NaN where a row vanishes)."""
-    speed = np.linalg.norm(V, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        U = V / speed[:, None]
-        cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
-    return np.degrees(np.arccos(cos))

@@ -22,7 +22,7 @@ from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
-from ..math.gaussian import gaussian_log_pdf_quadratic, smoothing_temperature
+from ..math.gaussian import gaussian_log_pdf_quadratic
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
 
@@ -520,11 +520,19 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
     return RATE_PER_DURATION / T
 
 
-#: ``temperature="auto"``: the scheduling weights may switch no faster than over this fraction
-#: of the mean demonstration's arc length (see :func:`scheduling_temperature`).
-SWITCH_FRACTION = 0.05
-#: ... measured at points this many times closer together than the switch length.
-SWITCH_SAMPLES = 20
+#: ``temperature="auto"``: the field may turn its direction by at most this many degrees over
+#: one step along a demonstration (see :func:`scheduling_temperature`) ...
+TURN_LIMIT_DEG = 20.0
+#: ... a step of this fraction of the mean demonstration's arc length (≈ 1 mm on LASA:
+#: 0.6–1.5 mm) ...
+TURN_STEP_FRACTION = 0.01
+#: ... leaving out the steps within this many steps of a point where the demonstration itself
+#: turns by more than TURN_LIMIT_DEG (a corner the field must follow) or of the attractor ...
+TURN_EXEMPT_STEPS = 2
+#: ... among the τ whose training velocity RMSE exceeds that of τ = 1 by at most this fraction.
+TEMPERATURE_RMSE_BUDGET = 0.05
+#: The τ tried by ``temperature="auto"``, smallest first: 1, 1.5, 2.25, ... (≈ 1e3).
+TEMPERATURE_LADDER = tuple(float(1.5 ** k) for k in range(18))
 #: Settings accepted as ``temperature`` besides a number ≥ 1.
 TEMPERATURE_RULES = ("auto",)
 
@@ -548,33 +556,35 @@ def check_temperature(value: Any) -> float | str:
 
 def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarray,
                            attractor: np.ndarray, demos: Demonstrations | None,
-                           weights: np.ndarray, means: np.ndarray, covariances: np.ndarray
-                           ) -> float:
+                           weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
+                           A: np.ndarray, b: np.ndarray) -> float:
     """τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) for a ``temperature``
-    setting.
+    setting, chosen by the smoothness criterion itself.
 
-    ``"auto"``: the smallest τ ≥ 1 at which the weights, followed along every demonstration,
-    switch from one component to the next over no less than ``SWITCH_FRACTION`` of the mean
-    demonstration's arc length L (:func:`~stableds.math.gaussian.smoothing_temperature`; the
-    paths are resampled at L·``SWITCH_FRACTION``/``SWITCH_SAMPLES`` so that no switch falls
-    between samples), leaving out the points within one switch length of the attractor,
-    where the path ends before any switch could be that long. A rule in units of the data,
-    with no per-data-set setting: a field that switches between linear systems within a
-    small fraction of a millimetre turns its direction there by the angle between the
-    systems (the sharp turns of ``benchmarks/README.md``, "Field smoothness"). Without
-    demonstrations (arrays) the training points and their velocity directions are used and
-    L is estimated as twice the RMS distance to the attractor. A number is returned as given.
+    ``"auto"``: the first τ of :data:`TEMPERATURE_LADDER` (1, 1.5, 2.25, ...) at which the
+    fitted field f(x) = Σ_k γ_k(x)(A_k x + b_k), followed along every demonstration in steps of
+    ``TURN_STEP_FRACTION`` of the mean arc length, turns its direction by at most
+    ``TURN_LIMIT_DEG`` over every step (:func:`field_turn_excess`: the steps near the
+    attractor and at the demonstrations' own corners left out), among the τ that keep the
+    training velocity RMSE within ``TEMPERATURE_RMSE_BUDGET`` of τ = 1's. A model that passes
+    with τ = 1 keeps τ = 1 (the fit unchanged); otherwise the switches are smoothed only as far
+    as the check needs. Where no τ within the budget passes, the smallest one with the fewest
+    failing steps. Without demonstrations (arrays) there are no paths to follow and τ = 1.
+    A number is returned as given. The weights stay convex for every τ, so a certificate
+    that holds for each component alone holds after tempering.
 
     Parameters
     ----------
     setting : float or "auto"
     X, X_dot : ndarray (N, d)
-        Training positions and velocities.
+        Training positions and velocities (the RMSE budget).
     attractor : ndarray (d,)
     demos : Demonstrations, optional
         The paths, when fitted from demonstrations.
     weights, means, covariances : ndarray (K,), (K, d), (K, d, d)
         The scheduling mixture.
+    A, b : ndarray (K, d, d), (K, d)
+        The fitted linear systems.
 
     Returns
     -------
@@ -589,25 +599,102 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     setting = check_temperature(setting)
     if not isinstance(setting, str):
         return setting
-    if demos is not None:
-        paths = [np.asarray(p, dtype=float) for p in demos.positions]
-        length = float(np.mean([_arc_length(p) for p in paths]))
-        spacing = SWITCH_FRACTION * length / SWITCH_SAMPLES
-        dense = [resample_by_arc_length(p, spacing) for p in paths if _arc_length(p) > 0]
-        points = np.vstack([p[:-1] for p in dense])
-        steps = np.vstack([np.diff(p, axis=0) for p in dense])
-    else:
-        length = 2.0 * float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
-        points, steps = X, X_dot
-    switch_length = SWITCH_FRACTION * length
-    away = np.linalg.norm(points - attractor, axis=1) > switch_length
-    if not (length > 0 and np.any(away)):
+    paths = [] if demos is None else [np.asarray(p, dtype=float) for p in demos.positions]
+    paths = [p for p in paths if _arc_length(p) > 0]
+    if not paths:
         return 1.0
-    points, steps = points[away], steps[away]
-    norms = np.linalg.norm(steps, axis=1, keepdims=True)
-    directions = np.divide(steps, norms, out=np.zeros_like(steps), where=norms > 0)
-    return smoothing_temperature(points, directions, weights, means, covariances,
-                                 switch_length=switch_length)
+    step = TURN_STEP_FRACTION * float(np.mean([_arc_length(p) for p in paths]))
+    paths = [resample_by_arc_length(p, step) for p in paths]
+    best, budget = (np.inf, 1.0), np.inf
+    for tau in TEMPERATURE_LADDER:
+        cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
+        rmse = float(np.sqrt(np.mean(np.sum((mixture_velocity(X, cache) - X_dot) ** 2,
+                                            axis=1))))
+        if tau == 1.0:
+            budget = (1.0 + TEMPERATURE_RMSE_BUDGET) * rmse
+        elif rmse > budget:
+            continue
+        n_over = field_turn_excess(lambda P, c=cache: mixture_velocity(P, c), paths,
+                                   attractor)[0]
+        if n_over == 0:
+            return tau
+        if n_over < best[0]:
+            best = (n_over, tau)
+    return best[1]
+
+
+def turn_angles(V: np.ndarray) -> np.ndarray:
+    """Angles in degrees between consecutive rows of V (n, d), shape (n − 1,) (NaN where a row
+    vanishes)."""
+    speed = np.linalg.norm(V, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        U = V / speed[:, None]
+        cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
+def corner_steps(path_turn: np.ndarray, n_steps: int, *, limit: float = TURN_LIMIT_DEG,
+                 window: int = TURN_EXEMPT_STEPS) -> np.ndarray:
+    """Steps (points i, i+1) of a resampled path that lie at one of its corners: within
+    ``window`` steps of a point where the path itself turns by more than ``limit`` degrees.
+
+    Parameters
+    ----------
+    path_turn : ndarray (n − 2,)
+        The path's own turn, angle j at point j + 1 (:func:`turn_angles` of its chords).
+    n_steps : int
+        n − 1, the number of steps.
+
+    Returns
+    -------
+    ndarray (n_steps,) of bool
+    """
+    corner = np.zeros(n_steps, dtype=bool)
+    for j in np.flatnonzero(np.nan_to_num(path_turn) > limit):
+        corner[max(0, j - window):j + 1 + window] = True
+    return corner
+
+
+def field_turn_excess(field: Any, paths: list[np.ndarray], attractor: np.ndarray, *,
+                      limit: float = TURN_LIMIT_DEG, window: int = TURN_EXEMPT_STEPS
+                      ) -> tuple[int, float]:
+    """How often a field turns its direction by more than ``limit`` degrees over one step
+    along paths resampled at a constant arc-length step, the paths' own corners exempt.
+
+    A step is left out when it lies within ``window`` steps of a point where the path itself
+    turns by more than ``limit`` (:func:`corner_steps`: a field that follows a drawn corner
+    must turn as much) or when one of its points is closer than ``window`` steps to the
+    attractor (the field vanishes there).
+
+    Parameters
+    ----------
+    field : callable
+        (n, d) → (n, d) velocities.
+    paths : list of ndarray (n_i, d)
+        Paths resampled at one arc-length step (:func:`resample_by_arc_length`).
+    attractor : ndarray (d,)
+
+    Returns
+    -------
+    n_over : int
+        Steps turning more than ``limit`` outside the exempt ones.
+    max_turn : float
+        The largest turn of those steps, degrees (0 when none is left).
+    """
+    n_over, worst = 0, 0.0
+    for P in paths:
+        if len(P) < 3:
+            continue
+        step = float(np.linalg.norm(P[1] - P[0]))
+        angles = turn_angles(np.asarray(field(P), dtype=float))
+        near = np.linalg.norm(P - attractor, axis=1) < window * step
+        keep = ~(near[:-1] | near[1:] | corner_steps(turn_angles(np.diff(P, axis=0)),
+                                                        len(angles), limit=limit,
+                                                        window=window))
+        a = np.nan_to_num(angles[keep])
+        n_over += int(np.sum(a > limit))
+        worst = max(worst, float(a.max(initial=0.0)))
+    return n_over, worst
 
 
 def _arc_length(path: np.ndarray) -> float:
@@ -758,7 +845,7 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
 
     The scheduling weights γ_k are the mixture's posterior tempered by τ = ``temperature_``
     ≥ 1 (τ = 1: the posterior itself; larger τ: smoother switches between components, see
-    :func:`~stableds.math.gaussian.smoothing_temperature`). They are convex weights for every
+    :func:`scheduling_temperature`). They are convex weights for every
     τ, so a certificate that holds for each component alone (QLF, P-QLF) holds for any τ.
 
     Learned attributes

@@ -60,8 +60,8 @@ class GMRDS(LinearMixtureDS):
                       random_state=self.random_state)
         mu_x, cov_x, A, b = gmr_linear_parameters(gmm.means, gmm.covariances, d)
         self.bic_scores_ = gmm.scores
-        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, gmm.weights,
-                                     mu_x, cov_x)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos,
+                                     gmm.weights, mu_x, cov_x, A, b)
         self._set_mixture(gmm.weights, mu_x, cov_x, A, b, attractor, temperature=tau)
 
     def stability_certificate(self) -> StabilityCertificate:

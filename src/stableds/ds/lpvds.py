@@ -112,13 +112,14 @@ class LPVDS(LinearMixtureDS):
         tempered as in Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural
         Networks). Narrow components far apart relative to their widths make the posterior a
         step function along the demonstrations, and the field then turns by the angle between
-        two linear systems within a fraction of a millimetre. ``"auto"``: the smallest τ at
-        which the weights switch over no less than 5 % of the mean demonstration's length
-        (:func:`~stableds.ds.base.scheduling_temperature`); step 2 is solved with these
-        weights. 1 (the default): the posterior itself, as in models saved before this
-        setting. ``"auto"`` smooths the field and improves the fit on shapes with sharp
-        switches, but on shapes with real corners, or whose neighbouring components agree, it
-        costs accuracy (``benchmarks/README.md``, "Field smoothness"). Any τ keeps the
+        two linear systems within a fraction of a millimetre. ``"auto"``: step 2 is solved
+        with the posterior (τ = 1), then τ is the first of 1, 1.5, 2.25, ... at which the
+        fitted field turns by at most 20° over every step of 1/60 of the mean demonstration's
+        length along the demonstrations, their own corners exempt
+        (:func:`~stableds.ds.base.scheduling_temperature`): a model that passes keeps τ = 1.
+        A number: step 2 is solved with those weights. 1 (the default): the posterior itself,
+        as in models saved before this setting (``benchmarks/README.md``, "Field
+        smoothness", for the accuracy of each). Any τ keeps the
         certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
         condition on its own.
     random_state : int, default 0
@@ -191,8 +192,9 @@ class LPVDS(LinearMixtureDS):
         self._check_cost(d, K, len(X))
         zeros = np.zeros((K, d, d))
         try:
-            tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos,
-                                         mix.weights, mix.means, mix.covariances)
+            # A number: step 2 is solved with those weights; "auto": with the posterior, τ
+            # chosen after it (scheduling_temperature).
+            tau = 1.0 if self.temperature == "auto" else float(self.temperature)
             gamma = mixture_gamma(X, mixture_cache(mix.weights, mix.means, mix.covariances,
                                                    zeros, zeros[:, :, 0], temperature=tau))
         except np.linalg.LinAlgError:
@@ -211,8 +213,11 @@ class LPVDS(LinearMixtureDS):
                           "repaired_components": list(sol.repaired),
                           "clustering_time_s": t1 - t0, "optimization_time_s": t2 - t1,
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
-        self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A,
-                          attractor_offsets(sol.A, attractor), attractor, temperature=tau)
+        b = attractor_offsets(sol.A, attractor)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, mix.weights,
+                                     mix.means, mix.covariances, sol.A, b)
+        self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A, b, attractor,
+                          temperature=tau)
 
     def _check_cost(self, d: int, K: int | None, n: int) -> None:
         """Refuse a step 2 whose estimated time exceeds ``max_sdp_seconds`` (K None: the lower

@@ -382,8 +382,8 @@ class SEDS(LinearMixtureDS):
         self.far_field_ = far is not None
         # τ after the solve: the components are certified one by one, so any weighting keeps
         # the certificate.
-        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
-                                     mu_x, cov_x)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights, mu_x,
+                                     cov_x, A, b)
         # J of the returned model (for the likelihood the far field joined after the solve).
         if objective == "mse":
             F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b,
