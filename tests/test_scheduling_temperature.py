@@ -119,9 +119,9 @@ def test_auto_tempers_only_as_far_as_the_turn_check_needs(monkeypatch):
     class Demos:
         positions = [path]
 
-    # Velocities the field matches equally badly at every τ (the RMSE budget off).
+    # Velocities the field matches equally badly at every τ (the error budget off).
     X, V = path, np.zeros_like(path)
-    monkeypatch.setattr("stableds.ds.base.TEMPERATURE_RMSE_BUDGET", np.inf)
+    monkeypatch.setattr("stableds.ds.base.TEMPERATURE_ERROR_BUDGET", np.inf)
     tau = scheduling_temperature("auto", X, V, x_star, Demos, w, mu, cov, A, b)
     assert tau > 1.0
     dense = [resample_by_arc_length(path, TURN_STEP_FRACTION * 40.0)]  # the path is 40 long
@@ -138,9 +138,9 @@ def test_auto_tempers_only_as_far_as_the_turn_check_needs(monkeypatch):
     assert scheduling_temperature(3.0, X, V, x_star, Demos, w, mu, cov, A, b) == 3.0
 
 
-def test_auto_keeps_the_training_rmse_within_the_budget():
+def test_auto_keeps_the_training_error_within_the_budget():
     # Velocities = the τ = 1 field: any tempering moves away from them; with a 5 % budget on
-    # an RMSE of 0 no τ > 1 is allowed, and the sharp switch stays.
+    # an error of 0 no τ > 1 is allowed, and the sharp switch stays.
     w, mu, cov, A, b, x_star, path = _two_systems_on_a_line(0.5)
 
     class Demos:
@@ -163,8 +163,8 @@ def test_bad_temperature_settings_are_refused_with_the_name(bad):
 @pytest.fixture(scope="module")
 def worm_models():
     demos = load_lasa("Worm", subsample=2)
-    plain = LPVDS().fit(demos)  # default: the plain posterior
-    smooth = LPVDS(temperature="auto").fit(demos)
+    plain = LPVDS(temperature=1.0).fit(demos)  # the plain posterior
+    smooth = LPVDS().fit(demos)  # the default: "auto"
     return demos, plain, smooth
 
 

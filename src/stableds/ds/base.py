@@ -529,8 +529,9 @@ TURN_STEP_FRACTION = 0.01
 #: ... leaving out the steps within this many steps of a point where the demonstration itself
 #: turns by more than TURN_LIMIT_DEG (a corner the field must follow) or of the attractor ...
 TURN_EXEMPT_STEPS = 2
-#: ... among the τ whose training velocity RMSE exceeds that of τ = 1 by at most this fraction.
-TEMPERATURE_RMSE_BUDGET = 0.05
+#: ... among the τ whose mean training velocity error (1/N) Σ ‖f(x_n) − ẋ_n‖ (the "rmse" of
+#: the LASA benchmarks, up to √d) exceeds that of τ = 1 by at most this fraction.
+TEMPERATURE_ERROR_BUDGET = 0.05
 #: The τ tried by ``temperature="auto"``, smallest first: 1, 1.5, 2.25, ... (≈ 1e3).
 TEMPERATURE_LADDER = tuple(float(1.5 ** k) for k in range(18))
 #: Settings accepted as ``temperature`` besides a number ≥ 1.
@@ -566,7 +567,7 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     ``TURN_STEP_FRACTION`` of the mean arc length, turns its direction by at most
     ``TURN_LIMIT_DEG`` over every step (:func:`field_turn_excess`: the steps near the
     attractor and at the demonstrations' own corners left out), among the τ that keep the
-    training velocity RMSE within ``TEMPERATURE_RMSE_BUDGET`` of τ = 1's. A model that passes
+    mean training velocity error within ``TEMPERATURE_ERROR_BUDGET`` of τ = 1's. A model that passes
     with τ = 1 keeps τ = 1 (the fit unchanged); otherwise the switches are smoothed only as far
     as the check needs. Where no τ within the budget passes, the smallest one with the fewest
     failing steps. Without demonstrations (arrays) there are no paths to follow and τ = 1.
@@ -577,7 +578,7 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     ----------
     setting : float or "auto"
     X, X_dot : ndarray (N, d)
-        Training positions and velocities (the RMSE budget).
+        Training positions and velocities (the error budget).
     attractor : ndarray (d,)
     demos : Demonstrations, optional
         The paths, when fitted from demonstrations.
@@ -608,11 +609,10 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     best, budget = (np.inf, 1.0), np.inf
     for tau in TEMPERATURE_LADDER:
         cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
-        rmse = float(np.sqrt(np.mean(np.sum((mixture_velocity(X, cache) - X_dot) ** 2,
-                                            axis=1))))
+        error = float(np.mean(np.linalg.norm(mixture_velocity(X, cache) - X_dot, axis=1)))
         if tau == 1.0:
-            budget = (1.0 + TEMPERATURE_RMSE_BUDGET) * rmse
-        elif rmse > budget:
+            budget = (1.0 + TEMPERATURE_ERROR_BUDGET) * error
+        elif error > budget:
             continue
         n_over = field_turn_excess(lambda P, c=cache: mixture_velocity(P, c), paths,
                                    attractor)[0]

@@ -107,20 +107,20 @@ class LPVDS(LinearMixtureDS):
         when the estimate exceeds the budget — before step 1 for the part known without K, else
         right after step 1 — with the estimate and the settings that bring it down. None
         solves whatever the estimate.
-    temperature : float ≥ 1 or "auto", default 1.0
+    temperature : float ≥ 1 or "auto", default "auto"
         τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) (the mixture's posterior
         tempered as in Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural
         Networks). Narrow components far apart relative to their widths make the posterior a
         step function along the demonstrations, and the field then turns by the angle between
-        two linear systems within a fraction of a millimetre. ``"auto"``: step 2 is solved
-        with the posterior (τ = 1), then τ is the first of 1, 1.5, 2.25, ... at which the
-        fitted field turns by at most 20° over every step of 1/60 of the mean demonstration's
-        length along the demonstrations, their own corners exempt
+        two linear systems within a fraction of a millimetre. ``"auto"`` (the default): step
+        2 is solved with the posterior (τ = 1), then τ is the first of 1, 1.5, 2.25, ... at
+        which the fitted field turns by at most 20° over every step of 1 % of the mean
+        demonstration's length along the demonstrations (their own corners exempt), among the
+        τ that raise the mean training velocity error by at most 5 %
         (:func:`~stableds.ds.base.scheduling_temperature`): a model that passes keeps τ = 1.
-        A number: step 2 is solved with those weights. 1 (the default): the posterior itself,
-        as in models saved before this setting (``benchmarks/README.md``, "Field
-        smoothness", for the accuracy of each). Any τ keeps the
-        certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
+        A number: step 2 is solved with those weights; 1 is the posterior itself, as in models
+        saved before this setting (``benchmarks/README.md``, "Field smoothness"). Any τ keeps
+        the certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
         condition on its own.
     random_state : int, default 0
 
@@ -146,7 +146,7 @@ class LPVDS(LinearMixtureDS):
                  n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
-                 temperature: float | str = 1.0, random_state: int | None = 0) -> None:
+                 temperature: float | str = "auto", random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
         self.n_components = n_components

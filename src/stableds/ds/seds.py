@@ -113,12 +113,13 @@ class SEDS(LinearMixtureDS):
         EM restarts used for the initial guess.
     far_field : bool, default True
         Add the fixed far-field component (see Notes).
-    temperature : float ≥ 1 or "auto", default 1.0
+    temperature : float ≥ 1 or "auto", default "auto"
         τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
         :class:`~stableds.ds.lpvds.LPVDS`), applied after the solve; it keeps the certificate
-        (each A_k is certified on its own). Off by default: the solve fits the components to
-        the untempered posterior, and smoothing afterwards costs accuracy
-        (``benchmarks/README.md``, "Field smoothness").
+        (each A_k is certified on its own). ``"auto"``: the smallest τ that passes the turn
+        check within the 5 % training-error budget
+        (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
+        the untempered posterior, so the budget mostly keeps τ = 1.
     random_state : int, default 0
         Seed of the EM initialization.
 
@@ -204,7 +205,7 @@ class SEDS(LinearMixtureDS):
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 temperature: float | str = 1.0, random_state: int | None = 0) -> None:
+                 temperature: float | str = "auto", random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
         self.objective = objective
