@@ -161,7 +161,10 @@ def test_export_lpvds_yaml_round_trip(gmr_model, tmp_path, capsys):
     yml = tmp_path / "lpv.yml"
     assert run(capsys, "export", str(model), "--format", "lpvds-yaml", "-o", str(yml))[0] == 0
     X = np.random.default_rng(0).normal(size=(50, 2)) * 20
-    np.testing.assert_array_equal(load(model).predict(X), load_lpvds_yaml(yml).predict(X))
+    # The tempered weights (temperature "auto") are written as the equal plain mixture
+    # (π', τΣ): the same field up to rounding.
+    np.testing.assert_allclose(load(model).predict(X), load_lpvds_yaml(yml).predict(X),
+                               rtol=1e-10, atol=1e-12)
     expect_error(capsys, "already exists", "export", str(model), "-o", str(yml))
     expect_error(capsys, "must be a fitted LPVDS", "export", str(gmr_model), "-o",
                  str(tmp_path / "g.yml"))
