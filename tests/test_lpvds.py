@@ -265,8 +265,10 @@ def test_not_fitted_certificate():
 def test_gamma_in_fit_matches_model_responsibilities(fitted_2d, curved):
     model = fitted_2d["qlf"]
     K, d = model.n_components_, 2
+    # temperature="auto" (the default) tempers the posterior after step 2 by temperature_.
     cache = mixture_cache(model.weights_, model.means_, model.covariances_,
-                          np.zeros((K, d, d)), np.zeros((K, d)))
+                          np.zeros((K, d, d)), np.zeros((K, d)),
+                          temperature=model.temperature_)
     np.testing.assert_array_equal(mixture_gamma(curved.X, cache), model.responsibilities(curved.X))
 
 
