@@ -109,19 +109,20 @@ class LPVDS(LinearMixtureDS):
         when the estimate exceeds the budget — before step 1 for the part known without K, else
         right after step 1 — with the estimate and the settings that bring it down. None
         solves whatever the estimate.
-    temperature : float ≥ 1 or "auto", default 1.0
+    temperature : float ≥ 1 or "auto", default "auto"
         τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) (the mixture's posterior
         tempered as in Ueda & Nakano 1998, "Deterministic annealing EM algorithm", Neural
         Networks). Narrow components far apart relative to their widths make the posterior a
         step function along the demonstrations, and the field then turns by the angle between
-        two linear systems within a fraction of a millimetre. ``"auto"``: the smallest τ at
-        which the weights switch over no less than 5 % of the mean demonstration's length
-        (:func:`~stableds.ds.base.scheduling_temperature`); step 2 is solved with these
-        weights. 1 (the default): the posterior itself, as in models saved before this
-        setting. ``"auto"`` smooths the field and improves the fit on shapes with sharp
-        switches, but on shapes with real corners, or whose neighbouring components agree, it
-        costs accuracy (``benchmarks/README.md``, "Field smoothness"). Any τ keeps the
-        certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
+        two linear systems within a fraction of a millimetre. ``"auto"`` (the default): step
+        2 is solved with the posterior (τ = 1), then τ is the first of 1, 1.5, 2.25, ... at
+        which the fitted field turns by at most 20° over every step of 1 % of the mean
+        demonstration's length along the demonstrations (their own corners exempt), among the
+        τ that raise the mean training velocity error by at most 5 %
+        (:func:`~stableds.ds.base.scheduling_temperature`): a model that passes keeps τ = 1.
+        A number: step 2 is solved with those weights; 1 is the posterior itself, as in models
+        saved before this setting (``benchmarks/README.md``, "Field smoothness"). Any τ keeps
+        the certificate: the weights stay convex and every A_k satisfies the QLF / P-QLF
         condition on its own.
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
@@ -155,7 +156,7 @@ class LPVDS(LinearMixtureDS):
                  n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
-                 temperature: float | str = 1.0, off_data: str = "contract",
+                 temperature: float | str = "auto", off_data: str = "contract",
                  random_state: int | None = 0) -> None:
         self.constraint = constraint
         self.clustering = clustering
@@ -204,8 +205,9 @@ class LPVDS(LinearMixtureDS):
         self._check_cost(d, K, len(X))
         zeros = np.zeros((K, d, d))
         try:
-            tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos,
-                                         mix.weights, mix.means, mix.covariances)
+            # A number: step 2 is solved with those weights; "auto": with the posterior, τ
+            # chosen after it (scheduling_temperature).
+            tau = 1.0 if self.temperature == "auto" else float(self.temperature)
             gamma = mixture_gamma(X, mixture_cache(mix.weights, mix.means, mix.covariances,
                                                    zeros, zeros[:, :, 0], temperature=tau))
         except np.linalg.LinAlgError:
@@ -224,11 +226,13 @@ class LPVDS(LinearMixtureDS):
                           "repaired_components": list(sol.repaired),
                           "clustering_time_s": t1 - t0, "optimization_time_s": t2 - t1,
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
+        b = attractor_offsets(sol.A, attractor)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, mix.weights,
+                                     mix.means, mix.covariances, sol.A, b)
         far = (off_data_field(X, X_dot, attractor, margin=self.margin_,
                               P=None if self.constraint == "qlf" else sol.P, demos=demos)
                if self.off_data == "contract" else None)
-        self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A,
-                          attractor_offsets(sol.A, attractor), attractor, far,
+        self._set_mixture(mix.weights, mix.means, mix.covariances, sol.A, b, attractor, far,
                           temperature=tau)
 
     def _check_cost(self, d: int, K: int | None, n: int) -> None:

@@ -115,12 +115,13 @@ class SEDS(LinearMixtureDS):
         EM restarts used for the initial guess.
     far_field : bool, default True
         Add the fixed far-field component (see Notes).
-    temperature : float ≥ 1 or "auto", default 1.0
+    temperature : float ≥ 1 or "auto", default "auto"
         τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
         :class:`~stableds.ds.lpvds.LPVDS`), applied after the solve; it keeps the certificate
-        (each A_k is certified on its own). Off by default: the solve fits the components to
-        the untempered posterior, and smoothing afterwards costs accuracy
-        (``benchmarks/README.md``, "Field smoothness").
+        (each A_k is certified on its own). ``"auto"``: the smallest τ that passes the turn
+        check within the 5 % training-error budget
+        (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
+        the untempered posterior, so the budget mostly keeps τ = 1.
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
         (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
@@ -225,7 +226,7 @@ class SEDS(LinearMixtureDS):
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 temperature: float | str = 1.0, off_data: str = "contract",
+                 temperature: float | str = "auto", off_data: str = "contract",
                  random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
@@ -406,8 +407,8 @@ class SEDS(LinearMixtureDS):
         self.far_field_ = far is not None
         # τ after the solve: the components are certified one by one, so any weighting keeps
         # the certificate.
-        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
-                                     mu_x, cov_x)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights, mu_x,
+                                     cov_x, A, b)
         # J of the returned model (for the likelihood the far field joined after the solve).
         if objective == "mse":
             F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b,
