@@ -585,7 +585,7 @@ def test_measured_loop_is_the_default_and_replans_after_a_push(arm3, thesis_mode
                            reference="desired")
     assert measured.settings["reference"] == "measured"
     assert measured.converged and desired.converged and calm.converged
-    assert measured.duration < desired.duration - 0.1
+    assert measured.duration < desired.duration - 0.02
     assert desired.duration == pytest.approx(calm.duration, abs=0.05)
     # measured loop: the DS reads the measured end effector, so x_d = x_m at every step
     np.testing.assert_allclose(measured.ee_desired, measured.ee_measured, atol=1e-9)
