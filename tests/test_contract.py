@@ -430,9 +430,11 @@ def test_sklearn_check_estimator_where_it_applies(name):
         assert status.get(check) == {"passed"}, (check, status.get(check))
 
 
-def test_grid_search_example_picks_k_by_whole_demo_folds(capsys):
+def test_grid_search_example_picks_k_by_whole_demo_folds(capsys, monkeypatch, tmp_path):
     import runpy
     from pathlib import Path
+
+    monkeypatch.setenv("STABLEDS_EXAMPLES_OUT", str(tmp_path))  # its figure, not in the checkout
 
     path = Path(__file__).resolve().parents[1] / "examples" / "grid_search_seds.py"
     search = runpy.run_path(str(path))["main"]()
@@ -442,3 +444,4 @@ def test_grid_search_example_picks_k_by_whole_demo_folds(capsys):
     assert search.best_params_["n_components"] in (1, 2, 3, 4)
     assert scores.max() > 0.9 and scores.min() < scores.max()  # K matters on held-out demos
     assert search.best_estimator_.stability_certificate().holds
+    assert (tmp_path / "grid_search_seds.png").is_file()
