@@ -219,7 +219,8 @@ def _mixture_field(model, X):
     what a YAML download holds."""
     from stableds.ds.base import mixture_cache, mixture_velocity
     return mixture_velocity(X, mixture_cache(model.weights_, model.means_, model.covariances_,
-                                             model.A_, model.b_))
+                                             model.A_, model.b_,
+                                             temperature=float(model.temperature_)))
 
 
 def test_gmr_has_no_certificate_and_no_yaml(client, sshape):
