@@ -134,6 +134,19 @@ def thesis(methods: list[str], settings: dict, args) -> None:
               f"{' '.join(f'{v:.2f}' for v in t)} max={t.max():.2f}s over20s={late}", flush=True)
 
 
+def recordings(methods: list[str], settings: dict, args) -> None:
+    """The positions of the two shipped RoboTasks recordings (real Panda demonstrations, m):
+    every 2nd sample, time to 1 mm (``--tol`` is in mm here), a grid of ``--grid``³ starts."""
+    for name in ("robottasks-pouring", "robottasks-openbox"):
+        demos = subsample(load_builtin(name).position_demos(), 2)
+        for m in methods:
+            r = measure(method_model(m, **settings.get(m, {})), demos, tol=args.tol * 1e-3,
+                        horizon=args.horizon, n_grid=args.grid)
+            print(f"{name:20s} {m:17s} K={r['K']:2d} demo={r['demo']:5.2f} grid={r['grid']:5.2f} "
+                  f"grid_med={r['grid_med']:5.2f} fit={r['fit_s']:5.2f}s cert={r['cert']}",
+                  flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--methods", default="seds,lpvds-pqlf")
@@ -143,6 +156,8 @@ def main() -> None:
     p.add_argument("--horizon", type=float, default=10.0)
     p.add_argument("--grid", type=int, default=15)
     p.add_argument("--thesis", action="store_true")
+    p.add_argument("--recordings", action="store_true",
+                   help="the RoboTasks recordings' positions instead of LASA (use --grid 5)")
     args = p.parse_args()
     methods = args.methods.split(",")
     unknown = sorted(set(methods) - set(CERTIFIED))
@@ -152,6 +167,8 @@ def main() -> None:
     with threadpool_limits(limits=1):
         if args.thesis:
             thesis(methods, settings, args)
+        elif args.recordings:
+            recordings(methods, settings, args)
         else:
             shapes = lasa_names() if args.shapes == "all" else args.shapes.split(",")
             lasa(methods, shapes, settings, args)
