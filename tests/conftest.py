@@ -17,3 +17,29 @@ def lasa_dir() -> Path:
     if not (LASA_COPY / "Sshape.mat").is_file():
         pytest.skip(f"no LASA .mat copy in {LASA_COPY} (set STABLEDS_TEST_LASA_DIR)")
     return LASA_COPY
+
+
+@pytest.fixture(scope="session")
+def small_pose_fit():
+    """:func:`_fit_small_pose_model`, for tests that need the small pose model of the arm
+    tests, with default or their own settings."""
+    return _fit_small_pose_model
+
+
+def _fit_small_pose_model(**settings):
+    """PoseDS with LPV-DS QLF, K = 2 for both parts, on ``make_pose_dataset(n_demos=4,
+    n_samples=60)``: the small pose model of the arm tests. ``settings`` go to both part
+    learners (``coupling`` to the PoseDS). Returns (model, demos)."""
+    import warnings
+
+    from stableds.data.pose import make_pose_dataset
+    from stableds.ds.lpvds import LPVDS
+    from stableds.ds.pose import PoseDS
+    coupling = settings.pop("coupling", "time")
+    demos = make_pose_dataset(n_demos=4, n_samples=60)
+    part = {"constraint": "qlf", "n_components": 2, **settings}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = PoseDS(position_learner=LPVDS(**part), orientation_learner=LPVDS(**part),
+                       coupling=coupling).fit(demos)
+    return model, demos

@@ -395,16 +395,8 @@ class _PoseAttractor:
 
 
 @pytest.fixture(scope="module")
-def pose_model(rtb):
-    from stableds.data.pose import make_pose_dataset
-    from stableds.ds.lpvds import LPVDS
-    from stableds.ds.pose import PoseDS
-    demos = make_pose_dataset(n_demos=4, n_samples=60)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
-                       orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(demos)
-    return model, demos
+def pose_model(rtb, small_pose_fit):
+    return small_pose_fit()
 
 
 def test_panda_ik_round_trip_and_errors(panda):

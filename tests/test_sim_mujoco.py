@@ -61,17 +61,9 @@ def test_the_table_stops_the_end_effector():
 
 
 @pytest.fixture(scope="module")
-def pose_model():
+def pose_model(small_pose_fit):
     """PoseDS (LPV-DS K = 2 both parts) on make_pose_dataset(n_demos=4, n_samples=60)."""
-    from stableds.data.pose import make_pose_dataset
-    from stableds.ds.lpvds import LPVDS
-    from stableds.ds.pose import PoseDS
-    demos = make_pose_dataset(n_demos=4, n_samples=60)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = PoseDS(position_learner=LPVDS(constraint="qlf", n_components=2),
-                       orientation_learner=LPVDS(constraint="qlf", n_components=2)).fit(demos)
-    return model, demos
+    return small_pose_fit()
 
 
 def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold(pose_model):
@@ -177,24 +169,16 @@ def test_missing_mujoco_names_the_extra(monkeypatch):
         MuJoCoPandaArm().mujoco_model()
 
 
-def test_pushed_pose_run_through_a_near_singularity_converges():
+def test_pushed_pose_run_through_a_near_singularity_converges(small_pose_fit):
     """The CLI case of benchmarks/README.md ("MuJoCo Panda"): demo 2's start, a 30 N push
     along y and a 0.5 s hold. The push drives the arm near a singularity (σ_min ≈ 0.01);
     with the old largest damping λ = 0.01 the IK's joint speeds there (σ/(σ² + λ²) ≈ 50 rad
     per m) flipped the wrist to a branch from which the target lay behind joint 6's and 7's
     limits and the run stopped 16 cm short; with the default λ = 0.05 it converges."""
-    from stableds.data.pose import make_pose_dataset
-    from stableds.ds.lpvds import LPVDS
-    from stableds.ds.pose import PoseDS
     from stableds.sim import Gains
-    # The README's model file (pose_small.json): LPV-DS K = 2 both parts, the bare mixture
-    # fields and the raw clock it was written with (no off-data blend, untempered weights).
-    demos = make_pose_dataset(n_demos=4, n_samples=60)
-    bare = {"constraint": "qlf", "n_components": 2, "off_data": "mixture", "temperature": 1.0}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = PoseDS(position_learner=LPVDS(**bare), coupling="arrival",
-                       orientation_learner=LPVDS(**bare)).fit(demos)
+    # The README's model file (pose_small.json): the bare mixture fields and the raw clock it
+    # was written with (no off-data blend, untempered weights).
+    model, demos = small_pose_fit(off_data="mixture", temperature=1.0, coupling="arrival")
     start = np.concatenate([demos.positions[1][0], demos.quaternions[1][0]])
     perts = [Wrench(1.0, 0.2, [0.0, 30.0, 0.0]), Hold(2.0, 0.5)]
     arm = MuJoCoPandaArm()

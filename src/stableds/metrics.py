@@ -23,7 +23,7 @@ from ._validation import (
     check_random_state,
 )
 from .demos import Demonstrations
-from .ds.base import resample_by_arc_length, turn_angles
+from .ds.base import near_target_windows, resample_by_arc_length, turn_angles
 from .ds.spaces import PoseSpace
 from .exceptions import DataError
 from .math import quaternion as quat
@@ -977,9 +977,8 @@ def field_turn_along(model: Any, path: Any, *, step: float, exclude_radius: floa
     points = _arc_length_samples(path, step)
     angles = turn_angles(np.asarray(model.predict(points), dtype=float))
     if exclude_radius > 0:
-        near = np.linalg.norm(points - np.asarray(model.attractor_, float), axis=1) \
-            < exclude_radius
-        angles[near[:-1] | near[1:]] = np.nan
+        angles[near_target_windows(points, np.asarray(model.attractor_, float),
+                                   exclude_radius, 2)] = np.nan
     return angles, points
 
 
@@ -1017,9 +1016,8 @@ def path_turn(path: Any, *, step: float, target: Any = None, exclude_radius: flo
     points = _arc_length_samples(path, step)
     angles = turn_angles(np.diff(points, axis=0))
     if exclude_radius > 0 and target is not None:
-        near = np.linalg.norm(points - as_float_array(target, "target", ndim=1), axis=1) \
-            < exclude_radius
-        angles[near[:-2] | near[1:-1] | near[2:]] = np.nan
+        angles[near_target_windows(points, as_float_array(target, "target", ndim=1),
+                                   exclude_radius, 3)] = np.nan
     return angles
 
 

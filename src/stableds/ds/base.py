@@ -607,6 +607,7 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
         return 1.0
     step = TURN_STEP_FRACTION * float(np.mean([_arc_length(p) for p in paths]))
     paths = [resample_by_arc_length(p, step) for p in paths]
+    keep = checked_steps(paths, attractor)
     best, budget = (np.inf, 1.0), np.inf
     for tau in TEMPERATURE_LADDER:
         cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
@@ -616,7 +617,7 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
         elif error > budget:
             continue
         n_over = field_turn_excess(lambda P, c=cache: mixture_velocity(P, c), paths,
-                                   attractor)[0]
+                                   attractor, keep=keep)[0]
         if n_over == 0:
             return tau
         if n_over < best[0]:
@@ -632,6 +633,15 @@ def turn_angles(V: np.ndarray) -> np.ndarray:
         U = V / speed[:, None]
         cos = np.clip(np.einsum("nd,nd->n", U[:-1], U[1:]), -1.0, 1.0)
     return np.degrees(np.arccos(cos))
+
+
+def near_target_windows(points: np.ndarray, target: np.ndarray, radius: float, span: int
+                        ) -> np.ndarray:
+    """Windows of ``span`` consecutive points (i, …, i + span − 1) of which one lies closer
+    than ``radius`` to ``target``, shape (n − span + 1,) of bool: the turning angles that
+    involve a point where the field (or the path) is about to vanish."""
+    near = np.linalg.norm(points - target, axis=1) < radius
+    return np.any(np.lib.stride_tricks.sliding_window_view(near, span), axis=1)
 
 
 def corner_steps(path_turn: np.ndarray, n_steps: int, *, limit: float = TURN_LIMIT_DEG,
@@ -656,16 +666,36 @@ def corner_steps(path_turn: np.ndarray, n_steps: int, *, limit: float = TURN_LIM
     return corner
 
 
+def checked_steps(paths: list[np.ndarray], attractor: np.ndarray, *,
+                  limit: float = TURN_LIMIT_DEG, window: int = TURN_EXEMPT_STEPS
+                  ) -> list[np.ndarray]:
+    """The steps of each resampled path that :func:`field_turn_excess` checks: all but those
+    within ``window`` steps of one of the path's own corners (:func:`corner_steps`) or with a
+    point closer than ``window`` steps to the attractor. Depends on the paths only, so a
+    search over fields computes it once. List of (n_i − 1,) bool arrays (empty for paths of
+    fewer than 3 points)."""
+    keep = []
+    for P in paths:
+        if len(P) < 3:
+            keep.append(np.zeros(max(len(P) - 1, 0), dtype=bool))
+            continue
+        step = float(np.linalg.norm(P[1] - P[0]))
+        exempt = near_target_windows(P, attractor, window * step, 2) | corner_steps(
+            turn_angles(np.diff(P, axis=0)), len(P) - 1, limit=limit, window=window)
+        keep.append(~exempt)
+    return keep
+
+
 def field_turn_excess(field: Any, paths: list[np.ndarray], attractor: np.ndarray, *,
-                      limit: float = TURN_LIMIT_DEG, window: int = TURN_EXEMPT_STEPS
-                      ) -> tuple[int, float]:
+                      limit: float = TURN_LIMIT_DEG, window: int = TURN_EXEMPT_STEPS,
+                      keep: list[np.ndarray] | None = None) -> tuple[int, float]:
     """How often a field turns its direction by more than ``limit`` degrees over one step
     along paths resampled at a constant arc-length step, the paths' own corners exempt.
 
     A step is left out when it lies within ``window`` steps of a point where the path itself
     turns by more than ``limit`` (:func:`corner_steps`: a field that follows a drawn corner
     must turn as much) or when one of its points is closer than ``window`` steps to the
-    attractor (the field vanishes there).
+    attractor (the field vanishes there); see :func:`checked_steps`.
 
     Parameters
     ----------
@@ -674,6 +704,8 @@ def field_turn_excess(field: Any, paths: list[np.ndarray], attractor: np.ndarray
     paths : list of ndarray (n_i, d)
         Paths resampled at one arc-length step (:func:`resample_by_arc_length`).
     attractor : ndarray (d,)
+    keep : list of ndarray, optional
+        :func:`checked_steps` of these paths, when already computed.
 
     Returns
     -------
@@ -682,17 +714,13 @@ def field_turn_excess(field: Any, paths: list[np.ndarray], attractor: np.ndarray
     max_turn : float
         The largest turn of those steps, degrees (0 when none is left).
     """
+    if keep is None:
+        keep = checked_steps(paths, attractor, limit=limit, window=window)
     n_over, worst = 0, 0.0
-    for P in paths:
-        if len(P) < 3:
+    for P, k in zip(paths, keep, strict=True):
+        if not k.any():
             continue
-        step = float(np.linalg.norm(P[1] - P[0]))
-        angles = turn_angles(np.asarray(field(P), dtype=float))
-        near = np.linalg.norm(P - attractor, axis=1) < window * step
-        keep = ~(near[:-1] | near[1:] | corner_steps(turn_angles(np.diff(P, axis=0)),
-                                                        len(angles), limit=limit,
-                                                        window=window))
-        a = np.nan_to_num(angles[keep])
+        a = np.nan_to_num(turn_angles(np.asarray(field(P), dtype=float))[k])
         n_over += int(np.sum(a > limit))
         worst = max(worst, float(a.max(initial=0.0)))
     return n_over, worst
@@ -708,6 +736,8 @@ def resample_by_arc_length(path: np.ndarray, spacing: float) -> np.ndarray:
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     grid = np.arange(0.0, s[-1] + 0.5 * spacing, spacing)
     return np.column_stack([np.interp(grid, s, path[:, j]) for j in range(path.shape[1])])
+
+
 #: ``off_data="contract"`` (SEDS, LPV-DS): the data-support kernel around a training point p
 #: has the width h(p) = OFF_DATA_WIDTH · max(‖p − x*‖, OFF_DATA_CORE · R), R the RMS distance
 #: of the training points to x*: a tube around the demonstrations that narrows, in

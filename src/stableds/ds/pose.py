@@ -291,7 +291,6 @@ class PoseDS(_PoseDataDS):
         reach = self.clock_reach_
         calibrated = self.coupling == "time" and reach is not None and reach > self.position_tol
         self._clock_log_reach = math.log(reach / self.position_tol) if calibrated else None
-        self._clock_power = CLOCK_WEIGHT_POWER
         self._fp = self.position_._predict
         self._fo = self.orientation_._predict
         self._fp_point = point_function(self.position_)
@@ -339,7 +338,7 @@ class PoseDS(_PoseDataDS):
         raw = min(max(t_o / max(t_p, _TINY), lo), hi)
         if self._clock_log_reach is None:
             return raw
-        return raw ** ((1.0 - min(log_p / self._clock_log_reach, 1.0)) ** self._clock_power)
+        return raw ** ((1.0 - min(log_p / self._clock_log_reach, 1.0)) ** CLOCK_WEIGHT_POWER)
 
     def clock_rate(self, X: np.ndarray, uncoupled: np.ndarray) -> np.ndarray:
         """σ (n,) of the coupling at poses ``X`` (n, 7), given the uncoupled twists (n, 6)."""
@@ -348,7 +347,7 @@ class PoseDS(_PoseDataDS):
         return synchronization_factor(
             d, theta, np.linalg.norm(uncoupled[:, :3], axis=1),
             np.linalg.norm(uncoupled[:, 3:], axis=1), position_tol=self.position_tol,
-            angle_tol=self.angle_tol, power=self._clock_power,
+            angle_tol=self.angle_tol, power=CLOCK_WEIGHT_POWER,
             reach=None if self._clock_log_reach is None else self.clock_reach_)
 
     def stability_certificate(self) -> PoseCertificate:
