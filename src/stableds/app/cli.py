@@ -176,14 +176,16 @@ def _seed(text: str) -> int:
 def _components(text: str | None) -> int | str | None:
     if text is None:
         return None
-    if text in ("bic", "aic"):
+    if text in ("heldout", "bic", "aic"):
         return text
     try:
         k = int(text)
     except ValueError:
-        raise ValueError(f"-k must be a positive integer, 'bic' or 'aic'; got {text!r}.") from None
+        raise ValueError(f"-k must be a positive integer, 'heldout', 'bic' or 'aic'; got "
+                         f"{text!r}.") from None
     if k < 1:
-        raise ValueError(f"-k must be a positive integer, 'bic' or 'aic'; got {text!r}.")
+        raise ValueError(f"-k must be a positive integer, 'heldout', 'bic' or 'aic'; got "
+                         f"{text!r}.")
     return k
 
 
@@ -693,7 +695,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"one of: {', '.join(METHODS)} (default seds; pose for --kind pose "
                         "data)")
     p.add_argument("-k", default=None, metavar="K",
-                   help="number of Gaussians, or bic/aic (default: the method's own rule)")
+                   help="number of Gaussians, or heldout/bic/aic (default: the method's own "
+                        "rule)")
     p.add_argument("-o", "--output", required=True, help="model file to write (.json)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",

@@ -8,7 +8,7 @@ from .._validation import check_is_fitted, check_option, check_positive_float
 from ..demos import Demonstrations
 from ..math.gaussian import gmr_linear_parameters
 from ..math.lyapunov import StabilityCertificate, no_certificate
-from ..mixture.gmm import CRITERIA, fit_gmm
+from ..mixture.gmm import POINT_CRITERIA, fit_gmm
 from .base import LinearMixtureDS, check_temperature, scheduling_temperature
 
 
@@ -51,7 +51,7 @@ class GMRDS(LinearMixtureDS):
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
         if isinstance(self.n_components, str):
-            check_option(self.n_components, "n_components", CRITERIA)
+            check_option(self.n_components, "n_components", POINT_CRITERIA)
         check_positive_float(self.reg_covar, "reg_covar")
         check_temperature(self.temperature)
         d = X.shape[1]

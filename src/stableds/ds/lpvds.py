@@ -27,7 +27,7 @@ from ..demos import Demonstrations
 from ..exceptions import CostError, DataError, ModelFileError
 from ..math.lyapunov import StabilityCertificate, certify_linear_mixture
 from ..mixture import fit_clustering
-from ..mixture.gmm import CRITERIA
+from ..mixture.gmm import CRITERIA, GROUPED_CRITERIA
 from ..optim.lpv import (
     LPV_CONSTRAINTS,
     data_scales,
@@ -48,12 +48,16 @@ from .base import (
     state_array,
 )
 
-__all__ = ["LPVDS", "attractor_offsets", "GAIN_BOUND"]
+__all__ = ["LPVDS", "attractor_offsets", "GAIN_BOUND", "HELDOUT_K_MAX", "BIC_K_MAX"]
 
 #: ``margin="auto"``: the smallest scaled margin (the earlier fixed default).
 MIN_SCALED_MARGIN = 0.05
 #: Default ``gain_bound``: ‖A_k‖₂ ≤ GAIN_BOUND · (max demo speed / max distance to x*).
 GAIN_BOUND = 5.0
+#: ``k_max=None``: the cap of the ``"heldout"`` sweep (its own stopping decides K below it).
+HELDOUT_K_MAX = 30
+#: ``k_max=None``: the cap of the ``"bic"`` / ``"aic"`` sweeps (on trajectories they reach it).
+BIC_K_MAX = 10
 
 
 def attractor_offsets(A: np.ndarray, attractor: np.ndarray) -> np.ndarray:
@@ -72,12 +76,19 @@ class LPVDS(LinearMixtureDS):
         alternating convex steps from the O3 solution. In every case b_k = −A_k x*.
     clustering : {"gmm", "pcgmm", "damm", "dpgmm"} or object with ``fit(X, X_dot)``, default "gmm"
         Step 1 (see :func:`stableds.mixture.fit_clustering`).
-    n_components : int or {"bic", "aic"}, default "bic"
-        For ``clustering="gmm"``: K, or the criterion that picks it in [1, k_max].
-    k_max : int, default 10
-        The cap of the criterion's sweep (``"gmm"``); the sweep stops earlier when 3
-        consecutive K do not improve the criterion. On LASA shapes BIC reaches the cap (see
-        :func:`stableds.mixture.gmm.fit_gmm`).
+    n_components : int or {"heldout", "bic", "aic"}, default "heldout"
+        For ``clustering="gmm"``: K, or the criterion that picks it in [1, k_max]
+        (:func:`stableds.mixture.gmm.fit_gmm`). ``"heldout"``: the likelihood of each
+        demonstration under the mixture fitted without it (Smyth 2000), averaged over the
+        demonstrations; the sweep stops 3 K after its maximum. It needs at least 2
+        demonstrations: with one, or with stacked (X, y) arrays, BIC is used instead
+        (``fit_info_["clustering_criterion"]`` says which ran). ``"bic"`` / ``"aic"`` treat
+        every sample as independent; on densely sampled demonstrations they keep improving
+        up to their cap.
+    k_max : int or None, default None
+        The cap of the criterion's sweep (``"gmm"``). None: ``HELDOUT_K_MAX`` (30) for
+        ``"heldout"``, which stops well below it on LASA shapes; ``BIC_K_MAX`` (10) for
+        ``"bic"`` / ``"aic"``, which reach it there.
     reg_covar : float, default 1e-6
     n_init : int, default 4
         EM restarts of every K the sweep scores (``"gmm"``): with fewer, K depends on the
@@ -152,8 +163,8 @@ class LPVDS(LinearMixtureDS):
                                                **LinearMixtureDS.OFF_DATA_LEGACY}
 
     def __init__(self, *, constraint: str = "pqlf", clustering: Any = "gmm",
-                 n_components: int | str = "bic", k_max: int = 10, reg_covar: float = 1e-6,
-                 n_init: int = 4, margin: float | str = "auto",
+                 n_components: int | str = "heldout", k_max: int | None = None,
+                 reg_covar: float = 1e-6, n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
                  temperature: float | str = "auto", off_data: str = "contract",
@@ -195,7 +206,7 @@ class LPVDS(LinearMixtureDS):
             margin = max(MIN_SCALED_MARGIN,
                          duration_margin(X, X_dot, attractor, demos) * s_x / s_v)
         t0 = time.perf_counter()
-        mix = self._cluster(X, X_dot, n_unique)
+        mix, criterion = self._cluster(X, X_dot, n_unique, demos)
         t1 = time.perf_counter()
         K, d = mix.means.shape
         if mix.means.shape[1] != X.shape[1] or mix.covariances.shape != (K, d, d):
@@ -225,6 +236,7 @@ class LPVDS(LinearMixtureDS):
         self.fit_info_ = {"solver": sol.solver, "status": sol.status, "mse": sol.mse,
                           "repaired_components": list(sol.repaired),
                           "clustering_time_s": t1 - t0, "optimization_time_s": t2 - t1,
+                          "clustering_criterion": criterion,
                           "clustering_scores": dict(mix.scores or {}), **sol.details}
         b = attractor_offsets(sol.A, attractor)
         tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, mix.weights,
@@ -264,16 +276,29 @@ class LPVDS(LinearMixtureDS):
             f"about as K^1.6·d⁴), above max_sdp_seconds={limit:g}. Use "
             f"{', or '.join(fixes)}; or pass max_sdp_seconds=None to solve anyway.")
 
-    def _cluster(self, X: np.ndarray, X_dot: np.ndarray, n_unique: int) -> Any:
+    def _cluster(self, X: np.ndarray, X_dot: np.ndarray, n_unique: int,
+                 demos: Demonstrations | None) -> tuple[Any, str | None]:
+        """Step 1's mixture, and the criterion that picked its K (None: K was given)."""
         if isinstance(self.clustering, str) and self.clustering == "gmm":
-            if isinstance(self.n_components, str):
-                check_option(self.n_components, "n_components", CRITERIA)
-            k_max = min(check_positive_int(self.k_max, "k_max"),
-                        max(1, n_unique // (X.shape[1] + 1)))
-            return fit_clustering("gmm", X, X_dot, random_state=self.random_state,
-                                  n_components=self.n_components, k_max=k_max,
-                                  reg_covar=self.reg_covar, n_init=self.n_init)
-        return fit_clustering(self.clustering, X, X_dot, random_state=self.random_state)
+            criterion = self.n_components
+            groups = None
+            if isinstance(criterion, str):
+                check_option(criterion, "n_components", CRITERIA)
+                if criterion in GROUPED_CRITERIA:
+                    if demos is None or demos.n_demos < 2:
+                        criterion = "bic"  # no demonstration to hold out
+                    else:
+                        groups = demos.demo_ids
+            if self.k_max is None:
+                k_max = HELDOUT_K_MAX if criterion in GROUPED_CRITERIA else BIC_K_MAX
+            else:
+                k_max = check_positive_int(self.k_max, "k_max")
+            k_max = min(k_max, max(1, n_unique // (X.shape[1] + 1)))
+            mix = fit_clustering("gmm", X, X_dot, random_state=self.random_state,
+                                 n_components=criterion, k_max=k_max, groups=groups,
+                                 reg_covar=self.reg_covar, n_init=self.n_init)
+            return mix, criterion if isinstance(criterion, str) else None
+        return fit_clustering(self.clustering, X, X_dot, random_state=self.random_state), None
 
     def _check_state(self) -> None:
         super()._check_state()
