@@ -424,22 +424,24 @@ def test_lpvds_on_the_dirichlet_process_baseline_is_certified_and_named():
         make_model("lpvds-dpgmm-pqlf", n_components=3)
 
 
-def test_default_k_is_the_heldout_demonstrations_choice_with_bic_for_stacked_arrays():
+def test_heldout_k_is_fit_gmms_choice_on_the_demonstrations_and_needs_two_of_them():
     from stableds.mixture import fit_gmm
 
     demos = _curved_2d()
-    model = LPVDS(max_sdp_seconds=None).fit(demos)
+    model = LPVDS(n_components="heldout").fit(demos)
     assert model.fit_info_["clustering_criterion"] == "heldout"
     # The same sweep as fit_gmm's on the demos (one fold per demonstration), cap HELDOUT_K_MAX.
     ref = fit_gmm(demos.X, "heldout", k_max=30, n_init=4, groups=demos.demo_ids, random_state=0)
     assert model.n_components_ == ref.n_components
     assert model.fit_info_["clustering_scores"] == ref.scores
     assert max(ref.scores) < 30  # its own stopping, not the cap
-    # No demonstration to hold out: BIC, capped at BIC_K_MAX.
-    arrays = LPVDS().fit(demos.X, demos.X_dot, attractor=demos.attractor)
-    assert arrays.fit_info_["clustering_criterion"] == "bic"
-    assert max(arrays.fit_info_["clustering_scores"]) <= 10
+    default = LPVDS().fit(demos)
+    assert default.fit_info_["clustering_criterion"] == "bic"
+    assert max(default.fit_info_["clustering_scores"]) <= 10  # BIC_K_MAX
     fixed = LPVDS(n_components=2).fit(demos)
     assert fixed.fit_info_["clustering_criterion"] is None and fixed.n_components_ == 2
+    with pytest.raises(DataError, match="needs Demonstrations with at least 2 of them; got "
+                                        "stacked arrays"):
+        LPVDS(n_components="heldout").fit(demos.X, demos.X_dot, attractor=demos.attractor)
     with pytest.raises(ValueError, match="n_components"):
         LPVDS(n_components="cv").fit(demos)

@@ -76,19 +76,19 @@ class LPVDS(LinearMixtureDS):
         alternating convex steps from the O3 solution. In every case b_k = −A_k x*.
     clustering : {"gmm", "pcgmm", "damm", "dpgmm"} or object with ``fit(X, X_dot)``, default "gmm"
         Step 1 (see :func:`stableds.mixture.fit_clustering`).
-    n_components : int or {"heldout", "bic", "aic"}, default "heldout"
+    n_components : int or {"bic", "aic", "heldout"}, default "bic"
         For ``clustering="gmm"``: K, or the criterion that picks it in [1, k_max]
-        (:func:`stableds.mixture.gmm.fit_gmm`). ``"heldout"``: the likelihood of each
-        demonstration under the mixture fitted without it (Smyth 2000), averaged over the
-        demonstrations; the sweep stops 3 K after its maximum. It needs at least 2
-        demonstrations: with one, or with stacked (X, y) arrays, BIC is used instead
-        (``fit_info_["clustering_criterion"]`` says which ran). ``"bic"`` / ``"aic"`` treat
-        every sample as independent; on densely sampled demonstrations they keep improving
-        up to their cap.
+        (:func:`stableds.mixture.gmm.fit_gmm`). ``"bic"`` / ``"aic"`` treat every sample as
+        independent; on densely sampled demonstrations they keep improving up to their cap,
+        which then decides K. ``"heldout"``: the likelihood of each demonstration under the
+        mixture fitted without it (Smyth 2000), averaged over the demonstrations; the sweep
+        stops 3 K after its maximum, well below its cap, but that K is set by how far the
+        demonstrations lie from each other, and it is smaller than LPV-DS's velocities need
+        (benchmarks/README.md, "Mixtures (issue 16)"). Needs Demonstrations with at least 2
+        demonstrations.
     k_max : int or None, default None
-        The cap of the criterion's sweep (``"gmm"``). None: ``HELDOUT_K_MAX`` (30) for
-        ``"heldout"``, which stops well below it on LASA shapes; ``BIC_K_MAX`` (10) for
-        ``"bic"`` / ``"aic"``, which reach it there.
+        The cap of the criterion's sweep (``"gmm"``). None: ``BIC_K_MAX`` (10) for ``"bic"``
+        / ``"aic"``, ``HELDOUT_K_MAX`` (30) for ``"heldout"``.
     reg_covar : float, default 1e-6
     n_init : int, default 4
         EM restarts of every K the sweep scores (``"gmm"``): with fewer, K depends on the
@@ -163,7 +163,7 @@ class LPVDS(LinearMixtureDS):
                                                **LinearMixtureDS.OFF_DATA_LEGACY}
 
     def __init__(self, *, constraint: str = "pqlf", clustering: Any = "gmm",
-                 n_components: int | str = "heldout", k_max: int | None = None,
+                 n_components: int | str = "bic", k_max: int | None = None,
                  reg_covar: float = 1e-6, n_init: int = 4, margin: float | str = "auto",
                  gain_bound: float | None = GAIN_BOUND, p_min_eig: float = 0.1,
                  max_joint_iter: int = 10, max_sdp_seconds: float | None = 120.0,
@@ -286,9 +286,12 @@ class LPVDS(LinearMixtureDS):
                 check_option(criterion, "n_components", CRITERIA)
                 if criterion in GROUPED_CRITERIA:
                     if demos is None or demos.n_demos < 2:
-                        criterion = "bic"  # no demonstration to hold out
-                    else:
-                        groups = demos.demo_ids
+                        raise DataError(
+                            f"n_components={criterion!r} holds out whole demonstrations and "
+                            "needs Demonstrations with at least 2 of them; got "
+                            f"{'stacked arrays' if demos is None else '1 demonstration'}. "
+                            "Use n_components='bic' or a number.")
+                    groups = demos.demo_ids
             if self.k_max is None:
                 k_max = HELDOUT_K_MAX if criterion in GROUPED_CRITERIA else BIC_K_MAX
             else:
