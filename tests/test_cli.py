@@ -393,3 +393,16 @@ def test_progress_flags_override_the_terminal_default(tmp_path, capsys, monkeypa
     assert code == 0 and "fitting seds" in err and "SEDS K=2" in err and "it/s" in err
     code, _, err = run(capsys, *args, "-o", str(tmp_path / "c.json"))  # stderr not a TTY
     assert code == 0 and "SEDS K=2" not in err and "fitting" not in err
+
+
+def test_k_heldout_picks_lpvds_k_on_held_out_demonstrations(tmp_path, capsys):
+    from stableds.io import load
+
+    out = tmp_path / "lpv.json"
+    code, _, err = run(capsys, "fit", "builtin:sshape2d", "--method", "lpvds-pqlf",
+                       "--subsample", "8", "-k", "heldout", "--no-progress", "-o", str(out))
+    assert code == 0, err
+    assert load(out).n_components == "heldout"
+    # GMR has no demonstration folds in its criterion: one line naming the valid choices.
+    expect_error(capsys, "n_components must be one of 'bic', 'aic'", "fit", "builtin:sshape2d",
+                 "--method", "gmr", "-k", "heldout", "-o", str(tmp_path / "g.json"))
