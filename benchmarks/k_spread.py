@@ -7,10 +7,12 @@ sweep reached it), the training velocity RMSE's and ė's mean and std over the s
 median fit time (wall clock and CPU: on a shared machine wall time is noisy).
 ``--n-init`` sets LPVDS's EM restarts per K (the default is the library's), so the effect of
 restarts on the spread can be measured; ``--criterion`` / ``--k-max`` set ``n_components`` /
-``k_max`` (e.g. ``--criterion bic`` for the earlier default).
+``k_max`` (e.g. ``--criterion heldout``).
 
     OMP_NUM_THREADS=1 python benchmarks/k_spread.py
     OMP_NUM_THREADS=1 python benchmarks/k_spread.py --datasets builtin:spiral2d --n-init 1
+    OMP_NUM_THREADS=1 python benchmarks/k_spread.py --criterion heldout --seeds 1 \
+        --datasets lasa:all
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import warnings
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from stableds.app.bench import load_data, split_protocol  # noqa: E402
+from stableds.app.bench import expand_datasets, load_data, split_protocol  # noqa: E402
 from stableds.ds.lpvds import LPVDS  # noqa: E402
 from stableds.metrics import cosine_dissimilarity, velocity_rmse  # noqa: E402
 
@@ -70,7 +72,7 @@ def main() -> None:
     print("| dataset | K per seed | K range | largest K scored | RMSE mean ± std | "
           "ė mean ± std | median fit wall / CPU (s) |")
     print("|---|---|---|---|---|---|---|")
-    for name in args.datasets.split(","):
+    for name in expand_datasets(args.datasets.split(",")):
         r = spread(name, range(args.seeds), args.n_init, args.criterion, args.k_max)
         print(f"| {name} | {r['K']} | {r['range']} | {r['scored']} | {r['rmse_mean']:.3f} ± "
               f"{r['rmse_std']:.3f} | {r['edot_mean']:.4f} ± {r['edot_std']:.4f} | "
