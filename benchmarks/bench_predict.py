@@ -3,11 +3,17 @@
 Run: python benchmarks/bench_predict.py
 Targets (issue 2): single-point predict <= 20 µs, batch >= 5e6 points/s for K <= 10, d <= 3;
 (issue 15) DiffeoDS single-point predict <= 50 µs (wall and CPU time, the one-point path).
+
+Issue 14, the off-data blend of SEDS / LPV-DS (CPU time, fitted models, with and without
+the blend): python benchmarks/bench_predict.py --section off-data --models DIR
+(``--models`` keeps the fitted models as JSON, so that another tree can time the same files:
+the section uses only the public API).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 import timeit
@@ -15,6 +21,9 @@ import timeit
 import numpy as np
 
 from stableds import GMRDS, Demonstrations, DiffeoDS
+from stableds.data import load_builtin, load_lasa
+from stableds.io import model_from_json, model_to_json
+from stableds.methods import method_model
 from stableds.mixture import fit_gmm
 
 
@@ -33,10 +42,77 @@ def best_of(fn, number: int, repeat: int = 5, timer=time.perf_counter) -> float:
     return min(timeit.repeat(fn, number=number, repeat=repeat, timer=timer)) / number
 
 
+# -- issue 14: the off-data weight on the predict path ---------------------------------------
+OFF_DATA_SETS = ("lasa:Khamesh", "lasa:Sshape", "lasa:NShape", "builtin:thesis3d")
+OFF_DATA_METHODS = ("seds", "lpvds-pqlf")
+
+
+def load_set(name: str) -> Demonstrations:
+    kind, _, shape = name.partition(":")
+    return load_lasa(shape) if kind == "lasa" else load_builtin(shape)
+
+
+def without_off_data(text: str) -> str:
+    """The same model file with the mixture's own field everywhere (``off_data="mixture"``)."""
+    doc = json.loads(text)
+    doc["params"]["off_data"] = "mixture"
+    doc["state"].update(off_data_points_=[], off_data_widths_=[], off_data_rate_=0.0)
+    doc.pop("certificate", None)       # recomputed on load
+    return json.dumps(doc)
+
+
+def off_data_section(models_dir: str | None, sets: list[str], methods: list[str]) -> None:
+    """CPU time of ``predict`` with and without the off-data blend, on fitted models.
+
+    One point (a demo sample in the middle of the data) and batches of 500: training points
+    ("on data") and uniform points in the demos' box grown by 50 % ("box"). Models are fitted
+    once and kept in ``--models`` (JSON), so that the same files can be timed by another tree.
+    """
+    print(f"{'set':<18} {'method':<11} {'M':>5} {'field':<8} {'1 pt [us]':>10} "
+          f"{'500 on data [ms]':>17} {'500 box [ms]':>13}")
+    for name in sets:
+        demos = load_set(name)
+        rng = np.random.default_rng(0)
+        on = demos.X[np.linspace(0, len(demos.X) - 1, 500).round().astype(int)]
+        lo, hi = demos.X.min(axis=0), demos.X.max(axis=0)
+        box = lo - 0.25 * (hi - lo) + rng.random((500, demos.X.shape[1])) * 1.5 * (hi - lo)
+        x = demos.X[len(demos.X) // 2]
+        for method in methods:
+            path = (os.path.join(models_dir, f"{name.replace(':', '_')}_{method}.json")
+                    if models_dir else None)
+            if path and os.path.exists(path):
+                with open(path, encoding="utf-8") as f:
+                    text = f.read()
+            else:
+                text = model_to_json(method_model(method, random_state=0).fit(demos))
+                if path:
+                    with open(path, "w", encoding="utf-8") as f:
+                        f.write(text)
+            blended = model_from_json(text)
+            plain = model_from_json(without_off_data(text))
+            M = len(json.loads(text)["state"].get("off_data_points_", []))
+            for label, model in (("mixture", plain), ("blend", blended)):
+                cpu = time.process_time
+                one = best_of(lambda m=model: m.predict(x), 3000, repeat=7, timer=cpu)
+                b_on = best_of(lambda m=model: m.predict(on), 30, repeat=7, timer=cpu)
+                b_box = best_of(lambda m=model: m.predict(box), 30, repeat=7, timer=cpu)
+                print(f"{name:<18} {method:<11} {M:>5} {label:<8} {one * 1e6:>10.1f} "
+                      f"{b_on * 1e3:>17.3f} {b_box * 1e3:>13.3f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=100_000)
+    parser.add_argument("--section", choices=("all", "gmr", "off-data"), default="all")
+    parser.add_argument("--models", help="folder for the off-data section's fitted models")
+    parser.add_argument("--sets", default=",".join(OFF_DATA_SETS))
+    parser.add_argument("--methods", default=",".join(OFF_DATA_METHODS))
     args = parser.parse_args()
+    if args.section in ("all", "off-data"):
+        off_data_section(args.models, args.sets.split(","), args.methods.split(","))
+        if args.section == "off-data":
+            return
+        print()
     print(f"CPU count: {os.cpu_count()}")
     print(f"{'K':>3} {'d':>2} {'single [us]':>12} {'batch [Mpts/s]':>15}")
     for d in (2, 3):

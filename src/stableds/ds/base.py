@@ -24,6 +24,7 @@ from .._validation import as_float_array, as_points, check_is_fitted, check_opti
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
+from ..math.kernel_sum import KernelSumIndex, kernel_sum_index, kernel_sum_one, kernel_sums
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
 
@@ -756,6 +757,8 @@ OFF_DATA_RATE = 10.0
 OFF_DATA_MODES = ("contract", "mixture")
 #: Most support points kept (more are thinned evenly; bounds the cost of an evaluation).
 OFF_DATA_MAX_POINTS = 2000
+#: Largest change of β from truncating its kernel sum (see :func:`off_data_index`).
+OFF_DATA_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -878,6 +881,9 @@ def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np
     demonstrations, and near the target, where the demonstrations converge, a start a few
     widths to the side of every demonstration counts as off them.
 
+    The kernel sum is truncated (:func:`off_data_index`), so the value is within
+    ``OFF_DATA_TOLERANCE`` (1e-9) of the full sum's β, never below it.
+
     Parameters
     ----------
     X : ndarray (n, d)
@@ -885,23 +891,31 @@ def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np
     widths : ndarray (M,)
         h_m > 0.
     """
-    return _off_data_weight(X, *_off_data_terms(points, widths))
+    return off_data_beta(kernel_sums(np.asarray(X, dtype=float), off_data_index(points, widths)))
 
 
-def _off_data_terms(points: np.ndarray, widths: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points, ‖p_m‖², 1/2h_m²): what :func:`off_data_weight` needs, computed once."""
-    points = np.ascontiguousarray(points, dtype=float)
-    return points, np.sum(points * points, axis=1), 0.5 / np.asarray(widths, dtype=float) ** 2
+def off_data_index(points: np.ndarray, widths: np.ndarray) -> KernelSumIndex:
+    """The truncated kernel sum of β, built once per model (at fit and load).
+
+    β's sum S(x) = Σ_m exp(−‖x − p_m‖² / 2h_m²) is replaced by S_c(x) = Σ_m max(0,
+    exp(−‖x − p_m‖² / 2h_m²) − e^(−c²/2)), which only has terms within c·h_m of x
+    (:mod:`stableds.math.kernel_sum`): 0 ≤ S − S_c ≤ M·e^(−c²/2) = ``OFF_DATA_TOLERANCE``/G.
+    Since t ↦ e^(−Gt) is G-Lipschitz on t ≥ 0, the truncated β_c = e^(−G·S_c) satisfies
+    0 ≤ β_c − β ≤ G·(S − S_c) ≤ ``OFF_DATA_TOLERANCE``, and the velocity f moves by at most
+    that times ‖A_0(x − x*) − f_mixture(x)‖. With M = 500, c ≈ 7.6.
+
+    The certificate does not depend on β's value: f(x) = (1 − β)·Σγ_k(A_k x + b_k) +
+    β·A_0(x − x*) is a convex combination of the systems of
+    :meth:`LinearMixtureDS.field_systems` for every β in [0, 1], and β_c = e^(−G·S_c) is in
+    (0, 1] because S_c ≥ 0. S_c is continuous in x (each term reaches 0 on its cut-off
+    sphere), so the field stays continuous.
+    """
+    return kernel_sum_index(points, widths, tolerance=OFF_DATA_TOLERANCE / OFF_DATA_GAIN)
 
 
-def _off_data_weight(X: np.ndarray, points: np.ndarray, p2: np.ndarray, inv: np.ndarray
-                     ) -> np.ndarray:
-    sq = np.sum(X * X, axis=1)[:, None] - 2.0 * (X @ points.T) + p2
-    np.maximum(sq, 0.0, out=sq)
-    sq *= -inv
-    np.exp(sq, out=sq)
-    return np.exp(-OFF_DATA_GAIN * sq.sum(axis=1))
+def off_data_beta(kernel_sum: Any) -> Any:
+    """β = exp(−G·S) from the kernel sum S (an array, or one value)."""
+    return np.exp(-OFF_DATA_GAIN * kernel_sum)
 
 
 def state_array(model: Any, name: str, *, ndim: int | None = None,
@@ -1202,7 +1216,8 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
     ``temperature`` τ divides the log-weights: γ_k ∝ (π_k N(x | k))^(1/τ), the tempered
     posterior of :func:`~stableds.math.gaussian.log_responsibilities`.
     With ``off_data`` (and the ``attractor``) the velocities blend into the off-data field
-    (:class:`OffDataField`); the support points are stored relative to c as well.
+    (:class:`OffDataField`); the index of its kernel sum (:func:`off_data_index`) holds the
+    support points relative to c as well.
     """
     K, d = means.shape
     center = means.mean(axis=0)
@@ -1220,7 +1235,7 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
         "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
         "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
         "off_data": None if off_data is None else (
-            *_off_data_terms(off_data.points - center, off_data.widths),
+            off_data_index(off_data.points - center, off_data.widths),
             float(off_data.rate), np.asarray(attractor, dtype=float)),
     }
 
@@ -1276,25 +1291,30 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
         out += M[j::d] * XT[j]
     out /= total
     if cache["off_data"] is not None:
-        points, p2, inv, rate, target = cache["off_data"]
-        beta = _off_data_weight(F[len(cache["iu"]):-1].T, points, p2, inv)
+        index, rate, target = cache["off_data"]
+        beta = off_data_beta(kernel_sums(F[len(cache["iu"]):-1].T, index))
         out += beta * (-rate * (XT - target[:, None]) - out)
     return out.T
 
 
 def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
-    """:func:`mixture_velocity` for one point (d,), with the fewest array operations."""
+    """:func:`mixture_velocity` for one point (d,), with the fewest array operations.
+
+    Where β is 1 (no support point within its cut-off), the mixture is not evaluated."""
     y = x - cache["center"][:, 0]
+    beta = 0.0
+    if cache["off_data"] is not None:
+        index, rate, target = cache["off_data"]
+        kernel_sum = kernel_sum_one(y, index)
+        if kernel_sum == 0.0:
+            return -rate * (x - target)
+        beta = off_data_beta(kernel_sum)
     F = np.concatenate((y[cache["iu"]] * y[cache["ju"]], y, _ONE))
     logw = cache["W"] @ F
     e = np.exp(logw - logw.max())
     d = cache["d"]
     out = ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
-    if cache["off_data"] is not None:
-        points, p2, inv, rate, target = cache["off_data"]
-        sq = (y @ y) - 2.0 * (points @ y) + p2
-        np.maximum(sq, 0.0, out=sq)
-        beta = np.exp(-OFF_DATA_GAIN * np.exp(-inv * sq).sum())
+    if beta:
         out += beta * (-rate * (x - target) - out)
     return out
 
