@@ -13,6 +13,7 @@ the section uses only the public API).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -61,14 +62,31 @@ def without_off_data(text: str) -> str:
     return json.dumps(doc)
 
 
-def off_data_section(models_dir: str | None, sets: list[str], methods: list[str]) -> None:
+def full_sum_copy(model):
+    """The model with its off-data kernel sum evaluated over every support point (the cost of
+    β before the truncation: the same values within OFF_DATA_TOLERANCE). None on a tree
+    without the truncated sum."""
+    cache = getattr(model, "_cache", {})
+    index = cache.get("off_data", (None,))[0]
+    if getattr(index, "grid", None) is None:
+        return None
+    copy = model_from_json(model_to_json(model))
+    copy._cache = dict(cache, off_data=(dataclasses.replace(index, grid=None),
+                                        *cache["off_data"][1:]))
+    return copy
+
+
+def off_data_section(models_dir: str | None, sets: list[str], methods: list[str],
+                     repeats: int = 7) -> None:
     """CPU time of ``predict`` with and without the off-data blend, on fitted models.
 
     One point (a demo sample in the middle of the data) and batches of 500: training points
     ("on data") and uniform points in the demos' box grown by 50 % ("box"). Models are fitted
     once and kept in ``--models`` (JSON), so that the same files can be timed by another tree.
+    The variants of one model are timed in turn, ``repeats`` times, and the least CPU time of
+    each is printed (the machine is shared: interleaving keeps the comparison fair).
     """
-    print(f"{'set':<18} {'method':<11} {'M':>5} {'field':<8} {'1 pt [us]':>10} "
+    print(f"{'set':<18} {'method':<11} {'M':>5} {'field':<9} {'1 pt [us]':>10} "
           f"{'500 on data [ms]':>17} {'500 box [ms]':>13}")
     for name in sets:
         demos = load_set(name)
@@ -89,14 +107,23 @@ def off_data_section(models_dir: str | None, sets: list[str], methods: list[str]
                     with open(path, "w", encoding="utf-8") as f:
                         f.write(text)
             blended = model_from_json(text)
-            plain = model_from_json(without_off_data(text))
-            M = len(json.loads(text)["state"].get("off_data_points_", []))
-            for label, model in (("mixture", plain), ("blend", blended)):
-                cpu = time.process_time
-                one = best_of(lambda m=model: m.predict(x), 3000, repeat=7, timer=cpu)
-                b_on = best_of(lambda m=model: m.predict(on), 30, repeat=7, timer=cpu)
-                b_box = best_of(lambda m=model: m.predict(box), 30, repeat=7, timer=cpu)
-                print(f"{name:<18} {method:<11} {M:>5} {label:<8} {one * 1e6:>10.1f} "
+            variants = [("mixture", model_from_json(without_off_data(text))),
+                        ("blend", blended)]
+            full = full_sum_copy(blended)
+            if full is not None:
+                variants.append(("full sum", full))
+            M = len(getattr(blended, "off_data_points_", ()))
+            cpu = time.process_time
+            best = {label: [np.inf] * 3 for label, _ in variants}
+            for _ in range(repeats):
+                for label, model in variants:
+                    times = (best_of(lambda m=model: m.predict(x), 2000, repeat=1, timer=cpu),
+                             best_of(lambda m=model: m.predict(on), 20, repeat=1, timer=cpu),
+                             best_of(lambda m=model: m.predict(box), 20, repeat=1, timer=cpu))
+                    best[label] = [min(a, b) for a, b in zip(best[label], times, strict=True)]
+            for label, _ in variants:
+                one, b_on, b_box = best[label]
+                print(f"{name:<18} {method:<11} {M:>5} {label:<9} {one * 1e6:>10.1f} "
                       f"{b_on * 1e3:>17.3f} {b_box * 1e3:>13.3f}", flush=True)
 
 

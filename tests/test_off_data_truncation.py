@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from stableds import LPVDS, SEDS, Demonstrations
 from stableds.data import load_builtin
+from stableds.ds import base
 from stableds.ds.base import (
     OFF_DATA_GAIN,
     OFF_DATA_TOLERANCE,
@@ -79,8 +80,12 @@ def test_truncated_sum_bound_holds_for_any_widths(seed, d, m, tolerance):
     widths = np.exp(rng.uniform(-3.0, 1.0, size=m))     # widths over a factor of 50
     index = kernel_sum_index(points, widths, tolerance=tolerance)
     X = np.vstack([_queries(points, widths, rng, 120), rng.normal(size=(30, d)) * 20.0])
-    gap = full_sum(X, points, widths) - kernel_sums(X, index)
-    assert np.all(gap >= -ROUNDING) and np.all(gap <= tolerance + ROUNDING)
+    S = full_sum(X, points, widths)
+    gap = S - kernel_sums(X, index)
+    # Exponents from ‖x‖² − 2xᵀp + ‖p‖² (the dense path) round by ~ε(‖x‖² + ‖p‖²)/2h².
+    r2 = np.sum(X ** 2, axis=1) + np.max(np.sum(points ** 2, axis=1))
+    rounding = 1e-15 * (1.0 + S * r2 * index.inv.max())
+    assert np.all(gap >= -rounding) and np.all(gap <= tolerance + rounding)
     assert index.floor * m == pytest.approx(tolerance) or index.cutoff == 0.0
     assert (index.grid is None) == (d > kernel_sum.GRID_MAX_DIMS)
 
@@ -96,9 +101,10 @@ def test_one_point_path_equals_the_batch_path(monkeypatch, grid_one_point, d):
     batch = kernel_sums(X, index)
     one = np.array([kernel_sum_one(x, index) for x in X])
     np.testing.assert_allclose(one, batch, rtol=1e-10, atol=ROUNDING)
-    # Far points have no centre within its cut-off: exactly zero on both paths.
-    far = X[batch == 0.0]
-    assert len(far) and all(kernel_sum_one(x, index) == 0.0 for x in far)
+    # Far points have no centre within its cut-off: zero on both paths (up to the rounding of
+    # e^(−c²/2), 1e-26 here).
+    far = X[batch < 1e-20]
+    assert len(far) and all(kernel_sum_one(x, index) < 1e-20 for x in far)
 
 
 def test_truncated_sum_is_continuous_across_cells():
@@ -170,6 +176,25 @@ def test_fitted_field_equals_the_full_sum_blend_within_the_bound(fitted):
     assert np.all(err <= (OFF_DATA_TOLERANCE + ROUNDING) * gap + 1e-12 * np.abs(F).max())
     one = np.vstack([model.predict(x) for x in X[::5]])
     np.testing.assert_allclose(one, F[::5], rtol=1e-9, atol=1e-12 * np.abs(F).max())
+
+
+def test_one_point_paths_of_a_model_agree(fitted, monkeypatch):
+    """The one product over every support point (few points) and the cell look-up (many)
+    give the batch's velocities; far away both return A_0(x − x*) exactly."""
+    model, demos = fitted
+    X = _starts(model, demos, 60)
+    F = model.predict(X)
+    monkeypatch.setattr(base, "ONE_POINT_GRID_MIN", 0)
+    grid = model_from_json(model_to_json(model))
+    assert grid._cache["one_point"] is None and model._cache["one_point"] is not None
+    scale = np.abs(F).max()
+    for m in (model, grid):
+        one = np.vstack([m.predict(x) for x in X])
+        np.testing.assert_allclose(one, F, rtol=1e-9, atol=1e-12 * scale)
+    far = model.off_data_field_
+    x = model.attractor_ + 100.0 * far.widths.max()
+    for m in (model, grid):
+        np.testing.assert_array_equal(m.predict(x), -far.rate * (x - model.attractor_))
 
 
 def test_model_file_round_trip_predicts_identically(fitted):

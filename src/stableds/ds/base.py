@@ -12,6 +12,7 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -24,7 +25,14 @@ from .._validation import as_float_array, as_points, check_is_fitted, check_opti
 from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
-from ..math.kernel_sum import KernelSumIndex, kernel_sum_index, kernel_sum_one, kernel_sums
+from ..math.kernel_sum import (
+    ONE_POINT_GRID_MIN,
+    KernelSumIndex,
+    kernel_sum_index,
+    kernel_sum_one,
+    kernel_sums,
+    truncated_sum,
+)
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
 
@@ -914,7 +922,9 @@ def off_data_index(points: np.ndarray, widths: np.ndarray) -> KernelSumIndex:
 
 
 def off_data_beta(kernel_sum: Any) -> Any:
-    """β = exp(−G·S) from the kernel sum S (an array, or one value)."""
+    """β = exp(−G·S) from the kernel sum S (an array, or one float)."""
+    if isinstance(kernel_sum, float):
+        return math.exp(-OFF_DATA_GAIN * kernel_sum)
     return np.exp(-OFF_DATA_GAIN * kernel_sum)
 
 
@@ -1224,20 +1234,30 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
     iu, ju = np.triu_indices(d)
     w2, w1, w0 = gaussian_log_pdf_quadratic(means, covariances, center)
     w0 = w0 + np.log(weights)
-    W = np.hstack([w2, w1, w0[:, None]]) / float(temperature)
-    return {
-        "K": K,
-        "d": d,
-        "center": center[:, None],
-        "iu": iu,
-        "ju": ju,
-        "W": np.ascontiguousarray(W),                                  # (K, n_features)
-        "A_rows": np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T),  # (d*d, K)
-        "b_rows": np.ascontiguousarray(np.asarray(b).T),                    # (d, K)
-        "off_data": None if off_data is None else (
-            off_data_index(off_data.points - center, off_data.widths),
-            float(off_data.rate), np.asarray(attractor, dtype=float)),
-    }
+    W = np.ascontiguousarray(np.hstack([w2, w1, w0[:, None]]) / float(temperature))
+    A_rows = np.ascontiguousarray(np.asarray(A).reshape(K, d * d).T)  # (d*d, K)
+    b_rows = np.ascontiguousarray(np.asarray(b).T)                    # (d, K)
+    cache = {"K": K, "d": d, "center": center[:, None], "iu": iu, "ju": ju,
+             "W": W,                                                  # (K, n_features)
+             "A_rows": A_rows, "b_rows": b_rows, "off_data": None, "one_point": None}
+    if off_data is not None:
+        index = off_data_index(off_data.points - center, off_data.widths)
+        rate, target = float(off_data.rate), np.asarray(attractor, dtype=float)
+        cache["off_data"] = (index, rate, target)
+        if index.grid is None or len(index.inv) < ONE_POINT_GRID_MIN:
+            # One point: the kernel exponents are quadratics of y as well, so one product
+            # gives them with the log-weights; A_0 = −ρI, b_0 = ρx* join the systems, which
+            # the weights ((1 − β)γ, β) combine (the field as the certificate sees it).
+            rows = index.rows                                         # over [y, ‖y‖², 1]
+            Q = np.zeros((len(rows), W.shape[1]))
+            Q[:, np.flatnonzero(iu == ju)] = rows[:, d:d + 1]
+            Q[:, len(iu):-1] = rows[:, :d]
+            Q[:, -1] = rows[:, d + 1]
+            cache["one_point"] = (
+                np.ascontiguousarray(np.vstack([W, Q])),
+                np.ascontiguousarray(np.hstack([A_rows, -rate * np.eye(d).reshape(-1, 1)])),
+                np.ascontiguousarray(np.hstack([b_rows, rate * target[:, None]])))
+    return cache
 
 
 def _features(X: np.ndarray, cache: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -1300,23 +1320,32 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
 def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     """:func:`mixture_velocity` for one point (d,), with the fewest array operations.
 
-    Where β is 1 (no support point within its cut-off), the mixture is not evaluated."""
+    With an off-data field, f = Σ_k (1 − β)γ_k(A_k x + b_k) + β(A_0 x + b_0); where β is 1
+    (no support point within its cut-off) the mixture is not evaluated."""
     y = x - cache["center"][:, 0]
-    beta = 0.0
-    if cache["off_data"] is not None:
-        index, rate, target = cache["off_data"]
-        kernel_sum = kernel_sum_one(y, index)
-        if kernel_sum == 0.0:
-            return -rate * (x - target)
-        beta = off_data_beta(kernel_sum)
     F = np.concatenate((y[cache["iu"]] * y[cache["ju"]], y, _ONE))
-    logw = cache["W"] @ F
-    e = np.exp(logw - logw.max())
     d = cache["d"]
-    out = ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
-    if beta:
-        out += beta * (-rate * (x - target) - out)
-    return out
+    if cache["off_data"] is None:
+        logw = cache["W"] @ F
+        e = np.exp(logw - logw.max())
+        return ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
+    index, rate, target = cache["off_data"]
+    K = cache["K"]
+    if cache["one_point"] is not None:
+        W, A_rows, b_rows = cache["one_point"]
+        z = W @ F
+        logw, beta = z[:K], off_data_beta(truncated_sum(z[K:], index))
+    else:
+        A_rows, b_rows = cache["A_rows"], cache["b_rows"]
+        logw, beta = cache["W"] @ F, off_data_beta(kernel_sum_one(y, index))
+    if beta == 1.0:
+        return -rate * (x - target)
+    e = np.exp(logw - logw.max())
+    e *= (1.0 - beta) / e.sum()
+    if cache["one_point"] is None:
+        return (A_rows @ e).reshape(d, d) @ x + b_rows @ e - beta * rate * (x - target)
+    e = np.concatenate((e, (beta,)))
+    return (A_rows @ e).reshape(d, d) @ x + b_rows @ e
 
 
 _ONE = np.ones(1)

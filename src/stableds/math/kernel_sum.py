@@ -100,8 +100,8 @@ class KernelSumIndex:
         ε·‖x‖²/h_m², which is why points are best given relative to a centre of the data).
     cutoff : float
         c: terms reach ‖x − p_m‖ < c·h_m.
-    floor : float
-        e^(−c²/2), the amount each term is lowered by; M·floor = ``tolerance``.
+    floor, log_floor : float
+        e^(−c²/2), the amount each term is lowered by (M·floor = ``tolerance``), and −c²/2.
     tolerance : float
         The bound δ on S − S_c.
     grid : KernelGrid or None
@@ -113,6 +113,7 @@ class KernelSumIndex:
     rows: np.ndarray
     cutoff: float
     floor: float
+    log_floor: float
     tolerance: float
     grid: KernelGrid | None
 
@@ -159,7 +160,7 @@ def kernel_sum_index(points: np.ndarray, widths: np.ndarray, *, tolerance: float
     if M and d <= GRID_MAX_DIMS and cutoff > 0:
         grid = _build_grid(points, inv, rows, cutoff * widths)
     return KernelSumIndex(points=points, inv=inv, rows=rows, cutoff=cutoff, floor=floor,
-                          tolerance=float(tolerance), grid=grid)
+                          log_floor=-0.5 * cutoff ** 2, tolerance=float(tolerance), grid=grid)
 
 
 def _build_grid(points: np.ndarray, inv: np.ndarray, rows: np.ndarray, radii: np.ndarray
@@ -216,9 +217,20 @@ def _build_grid(points: np.ndarray, inv: np.ndarray, rows: np.ndarray, radii: np
                       rows=np.ascontiguousarray(rows[owner]), table=table)
 
 
-def truncated_terms(sq: np.ndarray, inv: np.ndarray, floor: float) -> np.ndarray:
-    """max(0, exp(−sq·inv) − floor): the terms of S_c from squared distances ``sq``."""
-    return _exponent_terms(-sq * inv, floor)
+def truncated_terms(z: np.ndarray, index: KernelSumIndex) -> np.ndarray:
+    """The terms max(0, e^z − e^(−c²/2)) of S_c from the exponents z = −‖x − p‖²/2h², as
+    e^max(z, −c²/2) − e^(−c²/2) (0 up to rounding of e^(−c²/2) beyond the cut-off)."""
+    t = np.maximum(z, index.log_floor)
+    np.exp(t, out=t)
+    t -= index.floor
+    return t
+
+
+def truncated_sum(z: np.ndarray, index: KernelSumIndex) -> float:
+    """Σ of :func:`truncated_terms` over the exponents z (1-D): the exponentials of only the
+    z above −c²/2 (the others add 0), less e^(−c²/2) for each."""
+    inside = z[z > index.log_floor]
+    return max(float(np.exp(inside).sum()) - index.floor * len(inside), 0.0)
 
 
 def kernel_sums(X: np.ndarray, index: KernelSumIndex) -> np.ndarray:
@@ -232,7 +244,9 @@ def kernel_sums(X: np.ndarray, index: KernelSumIndex) -> np.ndarray:
     if grid is None or n < BATCH_GRID_MIN:
         sq = (np.sum(X * X, axis=1)[:, None] - 2.0 * (X @ index.points.T)
               + np.sum(index.points ** 2, axis=1))
-        return truncated_terms(np.maximum(sq, 0.0), index.inv, index.floor).sum(axis=1)
+        sq = np.maximum(sq, 0.0, out=sq)
+        sq *= -index.inv
+        return truncated_terms(sq, index).sum(axis=1)
     keys = grid.cell_keys(X).ravel()
     pos = np.minimum(np.searchsorted(grid.keys, keys), len(grid.keys) - 1)
     hit = grid.keys[pos] == keys
@@ -248,8 +262,9 @@ def kernel_sums(X: np.ndarray, index: KernelSumIndex) -> np.ndarray:
     centres = np.take(grid.centres, at, axis=1)                  # (d + 1, pairs)
     diff = np.take(np.ascontiguousarray(X.T), rows, axis=1)
     diff -= centres[:d]
-    sq = np.einsum("ij,ij->j", diff, diff)
-    return np.bincount(rows, truncated_terms(sq, centres[d], index.floor), minlength=n)
+    z = np.einsum("ij,ij->j", diff, diff)
+    z *= -centres[d]
+    return np.bincount(rows, truncated_terms(z, index), minlength=n)
 
 
 def kernel_sum_one(x: np.ndarray, index: KernelSumIndex) -> float:
@@ -260,7 +275,7 @@ def kernel_sum_one(x: np.ndarray, index: KernelSumIndex) -> float:
     grid = index.grid
     v = np.concatenate((x, (x @ x, 1.0)))
     if grid is None or len(index.inv) < ONE_POINT_GRID_MIN:
-        return float(_exponent_terms(index.rows @ v, index.floor).sum())
+        return truncated_sum(index.rows @ v, index)
     table = grid.table
     hits = [table[key] for key in ((band, *q) for band, q in
                                    enumerate(grid.cells(x[None, :])[0].tolist()))
@@ -269,11 +284,4 @@ def kernel_sum_one(x: np.ndarray, index: KernelSumIndex) -> float:
         return 0.0
     block = (grid.rows[hits[0]] if len(hits) == 1
              else np.concatenate([grid.rows[h] for h in hits]))
-    return float(_exponent_terms(block @ v, index.floor).sum())
-
-
-def _exponent_terms(z: np.ndarray, floor: float) -> np.ndarray:
-    """max(0, exp(z) − floor) in place: :func:`truncated_terms` from the exponents z."""
-    np.exp(z, out=z)
-    z -= floor
-    return np.maximum(z, 0.0, out=z)
+    return truncated_sum(block @ v, index)
