@@ -63,16 +63,16 @@ def without_off_data(text: str) -> str:
 
 
 def full_sum_copy(model):
-    """The model with its off-data kernel sum evaluated over every support point (the cost of
-    β before the truncation: the same values within OFF_DATA_TOLERANCE). None on a tree
-    without the truncated sum."""
+    """The model with its off-data kernel sum evaluated over every support point and blended
+    after the mixture (the cost of β as it was before the truncation, the same values within
+    OFF_DATA_TOLERANCE). None on a tree without the truncated sum."""
     cache = getattr(model, "_cache", {})
     index = cache.get("off_data", (None,))[0]
     if getattr(index, "grid", None) is None:
         return None
     copy = model_from_json(model_to_json(model))
-    copy._cache = dict(cache, off_data=(dataclasses.replace(index, grid=None),
-                                        *cache["off_data"][1:]))
+    copy._cache = dict(cache, one_point=None,
+                       off_data=(dataclasses.replace(index, grid=None), *cache["off_data"][1:]))
     return copy
 
 
