@@ -8,9 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stableds import Demonstrations, DiffeoDS, load, rollout, save
+from stableds.ds.base import off_data_weight
 from stableds.exceptions import DataError, ModelFileError
 from stableds.math import diffeo as D
 from stableds.methods import make_model
+from stableds.metrics import grid_starts
 
 SMALL = {"n_layers": 4, "n_features": 16, "max_iter": 80}
 
@@ -147,6 +149,8 @@ def test_v_decreases_far_outside_the_data(model, direction, distance):
     assert v_dot < 0
     rate = -v_dot / V(x)
     assert rate >= model.stability_certificate().rate * (1 - 1e-4)
+    # far off the data (β = 1) the off-data floor alone gives the latent rate 2ρ
+    assert rate >= 2.0 * model.off_data_rate_ * (1 - 1e-4)
 
 
 def test_rollouts_arrive_within_the_certificate_bound(model):
@@ -288,16 +292,19 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
     # speed_model setting: they load as speed_model="ratio" (s = s_floor + e^σ) and give the
     # field they were written with.
     demos = _turning_demos()
-    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1).fit(demos)
+    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1, off_data="mixture").fit(demos)
     path = tmp_path / "old.json"
     save(old, path)
     doc = json.loads(path.read_text())
-    del doc["params"]["speed_model"]
+    del doc["params"]["speed_model"], doc["params"]["off_data"]
+    for name in ("off_data_points_", "off_data_widths_", "off_data_rate_"):
+        del doc["state"][name]
     doc["params"]["speed_radius"] = 0.1
     doc["state"]["speed_radius_"] = 0.1
     path.write_text(json.dumps(doc))
     back = load(path)
     assert back.speed_model == "ratio" and back.speed_radius_ == 0.1
+    assert back.off_data == "mixture" and len(back.off_data_points_) == 0
     X = np.random.default_rng(5).normal(size=(30, 2)) * 8
     assert np.allclose(back.predict(X), old.predict(X), rtol=1e-12, atol=1e-12)
     assert back.stability_certificate().holds
@@ -310,14 +317,45 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
 
 
 def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
-    # s = s_floor + e^σ μ, μ = ‖E‖/‖J⁻¹E‖: ‖f‖ = ℓa (s_floor ‖J⁻¹E‖ + e^σ ‖E‖)
+    # s = s_floor + e^σ μ + β ρ/a, μ = ‖E‖/‖J⁻¹E‖:
+    # ‖f‖ = ℓa ((s_floor + β ρ/a) ‖J⁻¹E‖ + e^σ ‖E‖), β the off-data weight at x
     X = np.random.default_rng(6).normal(size=(50, 2)) * 10
     U = (X - model.attractor_) / model.scale_
     E, W = D.latent_pullback(U, model._maps(), model._latent_target)
     sigma = np.log(D.speed_field(U, model.speed_centers_, model.speed_radius_,
                                  model.speed_weights_, model.speed_offset_))
-    want = model.scale_ * model.gain_ * (model.speed_floor_ * np.linalg.norm(W, axis=1)
+    beta = off_data_weight(X, model.off_data_points_, model.off_data_widths_)
+    assert beta.max() > 0.5 and beta.min() < 0.5    # points on and off the data
+    floor = model.speed_floor_ + beta * model.off_data_rate_ / model.gain_
+    want = model.scale_ * model.gain_ * (floor * np.linalg.norm(W, axis=1)
                                          + np.exp(sigma) * np.linalg.norm(E, axis=1))
     assert np.allclose(np.linalg.norm(model.predict(X), axis=1), want, rtol=1e-10)
     mu = D.distance_multiplier(E, W)
     assert np.all(mu >= 1.0 / D.inverse_lipschitz_bound(model._maps()) * (1 - 1e-12))
+
+
+def test_off_data_floor_brings_every_grid_start_in_quickly():
+    # Off the demos the learned speed factor can be small (σ = σ₀, and μ small where φ⁻¹
+    # stretches); the off-data floor β ρ/a gives a latent rate ≥ ρβ ≥ 3/T·β there. Here the
+    # slowest grid start takes 1.05 T with it and 2.0 T without.
+    demos = _turning_demos()
+    T = demos.longest_duration
+    floor = DiffeoDS(**SMALL).fit(demos)
+    bare = DiffeoDS(**SMALL, off_data="mixture").fit(demos)
+    assert floor.off_data_rate_ >= 3.0 / T * (1 - 1e-9)
+    starts = grid_starts(demos)
+    kw = {"dt": 0.01, "tol": 0.05, "max_steps": int(1.5 * T / 0.01), "method": "rk4"}
+    assert rollout(floor, starts, **kw).converged_fraction == 1.0
+    assert rollout(bare, starts, **kw).converged_fraction < 1.0
+    # the floor only adds speed: the certificate is the same as without it, and on the
+    # training points the field is unchanged to the weight's 2e-3·ρ/a
+    assert floor.stability_certificate().rate == pytest.approx(bare.stability_certificate().rate)
+    s_floor, _ = floor._field((demos.X - floor.attractor_) / floor.scale_)
+    s_bare, _ = bare._field((demos.X - bare.attractor_) / bare.scale_)
+    assert np.all(s_floor >= s_bare)
+    assert np.all(s_floor - s_bare <= 3e-3 * floor.off_data_rate_ / floor.gain_)
+    far = starts[np.argmax(np.linalg.norm(starts, axis=1))][None]
+    s_far, _ = floor._field((far - floor.attractor_) / floor.scale_)
+    assert s_far[0] >= floor.off_data_rate_ / floor.gain_ * 0.99
+    with pytest.raises(ValueError, match="off_data must be one of 'contract', 'mixture'"):
+        DiffeoDS(**SMALL, off_data="blend").fit(demos)

@@ -772,14 +772,15 @@ class OffDataField:
     rate: float
 
 
-def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float) -> np.ndarray:
-    """h(p) = ``OFF_DATA_WIDTH`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,)."""
+def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float, *,
+                   width: float = OFF_DATA_WIDTH) -> np.ndarray:
+    """h(p) = ``width`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,)."""
     r = np.linalg.norm(points - attractor, axis=1)
-    return OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale)
+    return width * np.maximum(r, OFF_DATA_CORE * scale)
 
 
-def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def support_points(X: np.ndarray, attractor: np.ndarray, scale: float, *,
+                   width: float = OFF_DATA_WIDTH) -> tuple[np.ndarray, np.ndarray]:
     """Training points thinned so that every one lies within the width of a kept one.
 
     Greedy, nearest the target first: a point is kept when no kept point p lies within
@@ -792,6 +793,8 @@ def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
     attractor : ndarray (d,)
     scale : float
         R > 0, the RMS distance of the training points to the attractor.
+    width : float, default ``OFF_DATA_WIDTH``
+        The tube's width relative to the distance to x* (:func:`support_widths`).
 
     Returns
     -------
@@ -800,7 +803,7 @@ def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
     """
     order = np.argsort(np.linalg.norm(X - attractor, axis=1), kind="stable")
     Xs = X[order]
-    hs = support_widths(Xs, attractor, scale)
+    hs = support_widths(Xs, attractor, scale, width=width)
     kept = np.empty_like(Xs)
     kept_h = np.empty(len(Xs))
     m = 0
@@ -828,7 +831,8 @@ def support_points(X: np.ndarray, attractor: np.ndarray, scale: float
 
 def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
                    margin: float, P: np.ndarray | None = None,
-                   demos: Demonstrations | None = None) -> OffDataField:
+                   demos: Demonstrations | None = None,
+                   width: float = OFF_DATA_WIDTH) -> OffDataField:
     """The certified off-data field of a QLF / P-QLF mixture fitted on (X, X_dot).
 
     The rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
@@ -852,6 +856,8 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
         Lyapunov matrix; None is the identity (QLF).
     demos : Demonstrations, optional
         Their longest duration T (see :func:`duration_margin`).
+    width : float, default ``OFF_DATA_WIDTH``
+        The support tube's width (:func:`support_points`).
 
     Returns
     -------
@@ -863,7 +869,7 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
     min_eig = 1.0 if P is None else float(np.linalg.eigvalsh(P).min())
     rate = max(s_v / s_x, OFF_DATA_RATE * duration_margin(X, X_dot, attractor, demos),
                float(margin) / min_eig)
-    points, widths = support_points(X, attractor, s_x)
+    points, widths = support_points(X, attractor, s_x, width=width)
     return OffDataField(points=points, widths=widths, rate=rate)
 
 
@@ -929,6 +935,35 @@ def state_array(model: Any, name: str, *, ndim: int | None = None,
                              "edited or is corrupted.")
     setattr(model, name, arr)
     return arr
+
+
+def check_off_data_state(model: Any, d: int) -> None:
+    """A loaded model's ``off_data`` fields (``off_data_points_``, ``off_data_widths_``,
+    ``off_data_rate_``): M ≥ 1 support points (M, d), width and rate > 0 with
+    ``off_data="contract"``; none (M = 0) with ``"mixture"``.
+
+    Raises
+    ------
+    ModelFileError
+        Naming the setting and the shapes and values found.
+    """
+    mode = check_option(model.off_data, "off_data", OFF_DATA_MODES)
+    pts = np.asarray(model.off_data_points_, dtype=float)
+    model.off_data_points_ = pts.reshape(0, d) if pts.size == 0 else pts
+    state_array(model, "off_data_points_", ndim=2)
+    M, width_d = model.off_data_points_.shape
+    widths = state_array(model, "off_data_widths_", shape=(M,))
+    rate = float(state_array(model, "off_data_rate_", shape=()))
+    contract_ok = M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
+    ok = contract_ok if mode == "contract" else M == 0
+    if not ok:
+        raise ModelFileError(
+            f"{type(model).__name__} with off_data={mode!r} needs "
+            + (f"support points of shape (M ≥ 1, {d}), positive widths and rate"
+                if mode == "contract" else "no support points")
+            + f"; got points of shape {model.off_data_points_.shape}, widths "
+            f"{np.array2string(widths, precision=3, threshold=4)}, rate "
+            f"{rate!r}. The file was edited or is corrupted.")
 
 
 #: Stored weights must sum to 1 within this (they are written with full float precision).
@@ -1113,25 +1148,7 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             self._check_off_data_state(d)
 
     def _check_off_data_state(self, d: int) -> None:
-        """The ``off_data`` fields: M ≥ 1 support points (M, d), width and rate > 0 with
-        ``off_data="contract"``; none (M = 0) with ``"mixture"``."""
-        mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
-        pts = np.asarray(self.off_data_points_, dtype=float)
-        self.off_data_points_ = pts.reshape(0, d) if pts.size == 0 else pts
-        state_array(self, "off_data_points_", ndim=2)
-        M, width_d = self.off_data_points_.shape
-        widths = state_array(self, "off_data_widths_", shape=(M,))
-        rate = float(state_array(self, "off_data_rate_", shape=()))
-        contract_ok = M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
-        ok = contract_ok if mode == "contract" else M == 0
-        if not ok:
-            raise ModelFileError(
-                f"{type(self).__name__} with off_data={mode!r} needs "
-                + (f"support points of shape (M ≥ 1, {d}), positive widths and rate"
-                    if mode == "contract" else "no support points")
-                + f"; got points of shape {self.off_data_points_.shape}, widths "
-                f"{np.array2string(widths, precision=3, threshold=4)}, rate "
-                f"{rate!r}. The file was edited or is corrupted.")
+        check_off_data_state(self, d)
 
     @property
     def off_data_field_(self) -> OffDataField | None:

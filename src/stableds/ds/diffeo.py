@@ -4,8 +4,11 @@ f(x) = ℓ s(u) J_φ(u)⁻¹ (−a (φ(u) − φ(0))), u = (x − x*)/ℓ, with 
 coupling layers (a global diffeomorphism of ℝᵈ by construction) and s = s_floor + exp(σ(u)) μ(u)
 a speed factor whose floor s_floor > 0 is stored on its own (the certified rate 2a·s_floor
 costs nothing elsewhere of the speed profile) and whose free part sets the speed from σ and
-the latent distance to the target (μ, ``speed_model="distance"``);
-the construction, the Lyapunov function V(x) = ‖φ(u) − φ(0)‖² and the matching are described
+the latent distance to the target (μ, ``speed_model="distance"``); off the demonstrations
+(``off_data="contract"``) s gets the floor β(x) ρ/a of the certified mixtures' off-data blend
+(:class:`~stableds.ds.base.OffDataField`: β ≈ 0 on the training points, → 1 away from them),
+so that no start crawls where the learned speed is small; the construction, the Lyapunov
+function V(x) = ‖φ(u) − φ(0)‖² and the matching are described
 in :mod:`stableds.math.diffeo` (Perrin & Schlehuber-Caissier 2016, "Fast diffeomorphic
 matching to learn globally asymptotically stable nonlinear dynamical systems"; Rana et al.
 2020, "Euclideanizing Flows: Diffeomorphic Reduction for Learning Stable Dynamical Systems";
@@ -51,9 +54,21 @@ from ..math.diffeo import (
     speed_lower_bound,
 )
 from ..math.lyapunov import StabilityCertificate
-from .base import CHUNK, DynamicalSystem, check_convergent_data, duration_margin, state_array
+from .base import (
+    CHUNK,
+    OFF_DATA_MODES,
+    DynamicalSystem,
+    LinearMixtureDS,
+    _off_data_terms,
+    _off_data_weight,
+    check_convergent_data,
+    check_off_data_state,
+    duration_margin,
+    off_data_field,
+    state_array,
+)
 
-__all__ = ["DiffeoDS", "PATH_SPREAD", "POINT_BATCH"]
+__all__ = ["DiffeoDS", "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
 
 #: ``predict`` evaluates batches of at most this many points one point at a time
 #: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
@@ -68,6 +83,13 @@ PATH_SPREAD = 0.4
 
 #: The speed factor's bumps of radius r cover the data at spacing SPEED_SPACING · r.
 SPEED_SPACING = 0.3
+
+#: ``off_data="contract"``: width of the data-support tube of the off-data speed floor,
+#: relative to the distance to x* (:func:`~stableds.ds.base.support_points`): wider than the
+#: mixtures' ``OFF_DATA_WIDTH`` (0.05), so that paths near the demonstrations (the ``gen``
+#: protocol's held-out demos) keep the learned speed and only starts well off them get the
+#: floor; it also keeps the support small (about 50 points on LASA) for ``predict``.
+OFF_DATA_TUBE = 0.2
 
 
 def _check_radii(value: Any) -> tuple[float, ...]:
@@ -114,6 +136,16 @@ class DiffeoDS(DynamicalSystem):
         covering the data at spacing ``SPEED_SPACING`` × its radius (coarse bumps carry the
         speed to nearby paths, fine ones follow it along the demonstrations).
     speed_ridge : float, default 1e-2
+    off_data : {"contract", "mixture"}, default "contract"
+        ``"contract"``: off the demonstrations the latent speed gets a floor, s + β(x) ρ/a,
+        with β the data-support weight of the certified mixtures' off-data blend
+        (:func:`~stableds.ds.base.off_data_weight`, ≈ 0 on the training points, → 1 a few
+        tube widths from them; the tube ``OFF_DATA_TUBE`` = 0.2 × the distance to x*
+        wide) and ρ the blend's rate
+        (:func:`~stableds.ds.base.off_data_field`, at least 3 / T), so a start off the data
+        approaches in latent space at rate ≥ ρ β instead of crawling where μ is small;
+        ``"mixture"``: the learned speed everywhere (the name the SEDS / LPV-DS setting
+        uses; model files written before this setting load with it).
     rate : float or "auto", default "auto"
         Guaranteed rate λ (1/time) of V̇ ≤ −λV. ``"auto"``:
         :func:`~stableds.ds.base.duration_margin` (0.3 / the longest demo's duration, the
@@ -136,6 +168,9 @@ class DiffeoDS(DynamicalSystem):
     speed_radius_ : ndarray (P,) or float
         Radius of each bump (one float in files written before per-bump radii).
     speed_weights_ : ndarray (P,)
+    off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
+        Support points, widths and rate ρ of the off-data speed floor (M = 0:
+        ``off_data="mixture"``).
     speed_offset_ : float
         η and σ₀ of σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r).
     speed_floor_ : float
@@ -147,18 +182,19 @@ class DiffeoDS(DynamicalSystem):
     """
 
     _needs_paths: ClassVar[bool] = True
-    _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio"}
+    _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio", "off_data": "mixture"}
+    _legacy_state: ClassVar[dict[str, Any]] = LinearMixtureDS.OFF_DATA_LEGACY
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
-        "speed_floor_", "margin_")
+        "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE)
 
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
                  ridge: float = 1e-4,
                  speed_model: str = "distance",
                  speed_radius: float | tuple[float, ...] = (0.5, 0.15),
-                 speed_ridge: float = 1e-2,
+                 speed_ridge: float = 1e-2, off_data: str = "contract",
                  rate: float | str = "auto", random_state: int | None = 0) -> None:
         self.n_layers = n_layers
         self.n_features = n_features
@@ -170,6 +206,7 @@ class DiffeoDS(DynamicalSystem):
         self.speed_model = speed_model
         self.speed_radius = speed_radius
         self.speed_ridge = speed_ridge
+        self.off_data = off_data
         self.rate = rate
         self.random_state = random_state
 
@@ -192,6 +229,7 @@ class DiffeoDS(DynamicalSystem):
         speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
         radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
+        off_mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
         if isinstance(self.rate, str):
             check_option(self.rate, "rate", ("auto",))
         else:
@@ -248,6 +286,11 @@ class DiffeoDS(DynamicalSystem):
         self.speed_offset_ = float(offset)
         self.speed_floor_ = float(floor)
         self.margin_ = float(margin)
+        off = (off_data_field(X, X_dot, attractor, margin=margin, demos=demos,
+                              width=OFF_DATA_TUBE) if off_mode == "contract" else None)
+        self.off_data_points_ = np.zeros((0, d)) if off is None else off.points
+        self.off_data_widths_ = np.zeros(0) if off is None else off.widths
+        self.off_data_rate_ = 0.0 if off is None else float(off.rate)
         self._after_load()
         self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
                           "n_iter": info["n_iter"],
@@ -269,6 +312,17 @@ class DiffeoDS(DynamicalSystem):
             self._maps(), self._latent_target, self.gain_, self.speed_centers_, self._radii,
             self.speed_weights_, self.speed_offset_, self.speed_floor_,
             distance=self.speed_model == "distance")
+        # the off-data floor β(x) ρ/a, β evaluated on normalized points (the same weight)
+        self._off_terms = (None if len(self.off_data_points_) == 0 else _off_data_terms(
+            (self.off_data_points_ - self.attractor_) / self.scale_,
+            self.off_data_widths_ / self.scale_))
+        self._off_speed = self.off_data_rate_ / self.gain_
+
+    def _off_speed_at(self, U: np.ndarray) -> np.ndarray | float:
+        """β(x) ρ/a at normalized points (n, d), shape (n,) (0.0 without an off-data floor)."""
+        if self._off_terms is None:
+            return 0.0
+        return self._off_speed * _off_data_weight(U, *self._off_terms)
 
     def _field(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """s(u) (n,) and J_φ⁻¹(φ(u) − z*) (n, d) at normalized points (n, d)."""
@@ -276,13 +330,15 @@ class DiffeoDS(DynamicalSystem):
         mu = distance_multiplier(E, W) if self.speed_model == "distance" else None
         s = speed_field(U, self.speed_centers_, self._radii, self.speed_weights_,
                         self.speed_offset_, self.speed_floor_, mu)
-        return s, W
+        return s + self._off_speed_at(U), W
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
-            att, scale, field = self.attractor_.tolist(), self.scale_, self._point_field
-            out = np.array([point_velocity(field, [(xi - ai) / scale for xi, ai in zip(
-                x, att, strict=True)]) for x in X.tolist()]).reshape(X.shape)
+            scale, field = self.scale_, self._point_field
+            U = (X - self.attractor_) / scale
+            extra = np.broadcast_to(self._off_speed_at(U), (len(X),)).tolist()
+            out = np.array([point_velocity(field, u, extra=e) for u, e in zip(
+                U.tolist(), extra, strict=True)]).reshape(X.shape)
             out *= scale
             return out
         out = np.empty_like(X)
@@ -326,6 +382,9 @@ class DiffeoDS(DynamicalSystem):
         of s = s_floor + exp(σ) μ (:func:`~stableds.math.diffeo.speed_lower_bound`: s_floor plus
         exp of σ's neighbour-sum bound times μ's bound 1 / Lip(φ⁻¹) (1 with
         ``speed_model="ratio"``), so at least the stored floor whatever η and σ₀).
+        The off-data floor β(x) ρ/a (``off_data="contract"``) is ≥ 0 (β ∈ [0, 1], ρ > 0)
+        and only adds to s, so V̇ = −2a s V ≤ −2a s_min V holds with it unchanged; the
+        certificate does not count it (β is small on the data).
         ``min_eig_P`` is c = 1/(ℓ Lip(φ⁻¹))², with V ≥ c‖x − x*‖².
         """
         check_is_fitted(self, self._state_attributes)
@@ -383,6 +442,7 @@ class DiffeoDS(DynamicalSystem):
             state_array(self, "speed_radius_", shape=(P,))
         for name in ("scale_", "gain_", "speed_offset_", "speed_floor_", "margin_"):
             setattr(self, name, float(state_array(self, name, shape=())))
+        check_off_data_state(self, d)
         error = coupling_structure_error(self._maps_unchecked())
         if error is not None:
             raise ModelFileError(f"DiffeoDS layers are inconsistent: {error}. The file was "

@@ -39,6 +39,8 @@ nothing else of the speed profile); V is radially
 unbounded since ‖u‖ ≤ Lip(φ⁻¹)‖φ(u) − z*‖, so x* is globally exponentially stable and
 V ≥ ‖x − x*‖² / (ℓ Lip(φ⁻¹))² (the constant :func:`distance_constant` used by the time bound).
 f is C^∞ away from x* and Lipschitz at x* (μ depends on the direction of approach there).
+Any further term ≥ 0 added to s (the learner's off-data floor, ``extra`` of
+:func:`point_velocity`) keeps V̇ = −2a s V ≤ −λ V with the same λ.
 
 Matching
 --------
@@ -397,7 +399,7 @@ def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
                       floor=float(floor), distance=bool(distance), inverse_radii=1.0 / radii)
 
 
-def point_velocity(field: PointField, u: list[float]) -> list[float]:
+def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0) -> list[float]:
     """u̇ = −a s(u) J_φ(u)⁻¹ (φ(u) − z*) at one normalized point, as a list of d floats.
 
     The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
@@ -411,6 +413,8 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
     field : PointField
     u : list of float (d,)
         (x − x*) / ℓ; not modified.
+    extra : float, default 0
+        A term ≥ 0 added to s at this point (the learner's off-data floor).
     """
     y = list(u)
     buf = np.ones(2)
@@ -456,7 +460,7 @@ def point_velocity(field: PointField, u: list[float]) -> list[float]:
         nw = math.sqrt(sum(v * v for v in w))
         if nw > 0:
             mu = math.sqrt(sum(v * v for v in e)) / nw
-    c = -field.gain * (field.floor + math.exp(sigma) * mu)
+    c = -field.gain * (field.floor + math.exp(sigma) * mu + extra)
     return [c * v for v in w]
 
 
