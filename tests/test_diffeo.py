@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stableds import Demonstrations, DiffeoDS, load, rollout, save
-from stableds.ds.base import off_data_weight
+from stableds.ds.base import off_data_point_table, off_data_point_weight, off_data_weight
 from stableds.exceptions import DataError, ModelFileError
 from stableds.math import diffeo as D
 from stableds.methods import make_model
@@ -273,6 +273,40 @@ def test_point_velocity_equals_the_batch_field(seed, d, spread):
     batch = D.pullback_velocity(U, maps, z_star, 0.7, s)
     point = np.array([D.point_velocity(field, u.tolist()) for u in U])
     assert np.allclose(point, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    # with the layers' Hermite tables over the span of a few points (points beyond it are
+    # evaluated exactly): equal to the tables' error, ~(ω_max h)⁴/384 of the layer bounds
+    tabled = D.point_field(maps, z_star, 0.7, centers, 0.6, eta, offset, floor,
+                           span=rng.normal(size=(5, d)))
+    assert d == 1 or any(layer[4] is not None for layer in tabled.layers)
+    point = np.array([D.point_velocity(tabled, u.tolist()) for u in U])
+    assert np.allclose(point, batch, rtol=1e-8, atol=1e-9 * np.abs(batch).max())
+
+
+def test_layer_tables_are_accurate_and_exact_at_their_nodes():
+    maps = _maps(3, d=3, scale=1.0)
+    z_star = D.coupling_forward(np.zeros((1, 3)), maps)[0][0]
+    field = D.point_field(maps, z_star, 1.0, np.zeros((0, 3)), 1.0, np.zeros(0), 0.0,
+                          span=np.zeros((1, 3)))
+    U = np.random.default_rng(0).uniform(-1.5, 1.5, size=(200, 3))   # inside every table
+    E, W = D.latent_pullback(U, maps, z_star)
+    point = np.array([D.point_velocity(field, u.tolist()) for u in U])
+    err = np.abs(point + W).max() / np.abs(W).max()
+    assert err < 1e-9
+    # the table of layer 0: n intervals of 8 coefficients per shifted coordinate
+    s0, inv_h, n, rows = field.layers[0][4]
+    assert n > 100 and len(rows) == n and len(rows[0]) == 8 * 2
+
+
+def test_off_data_point_weight_equals_the_batch_weight():
+    rng = np.random.default_rng(2)
+    for d in (1, 2, 3):
+        points, widths = rng.normal(size=(40, d)), rng.uniform(0.05, 0.5, size=40)
+        X = np.vstack([points[:5] + 0.01, rng.normal(size=(20, d)) * 3])
+        batch = off_data_weight(X, points, widths)
+        table = off_data_point_table(points, widths)
+        point = np.array([off_data_point_weight(x.tolist(), table) for x in X])
+        assert np.allclose(point, batch, rtol=1e-10, atol=1e-14)
+        assert batch.min() < 1e-3 and batch.max() > 0.99           # on and off the points
 
 
 def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
@@ -283,7 +317,7 @@ def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
     assert np.array_equal(model.predict(X), fast)                  # small batch: point path
     monkeypatch.setattr(module, "POINT_BATCH", 0)
     batch = model.predict(X)
-    assert np.allclose(fast, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    assert np.allclose(fast, batch, rtol=1e-9, atol=1e-9 * np.abs(batch).max())
     assert model.predict(X[0]).shape == (2,)
 
 

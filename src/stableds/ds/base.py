@@ -12,6 +12,7 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -892,6 +893,24 @@ def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np
         h_m > 0.
     """
     return _off_data_weight(X, *_off_data_terms(points, widths))
+
+
+def off_data_point_table(points: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """[p_m / h_m², −‖p_m‖² / 2h_m², −1 / 2h_m²] (M, d + 2): the exponents of
+    :func:`off_data_weight`'s kernels at one point x are this table @ (x, 1, ‖x‖²)
+    (:func:`off_data_point_weight`)."""
+    points = np.asarray(points, dtype=float)
+    inv = 0.5 / np.asarray(widths, dtype=float) ** 2
+    return np.column_stack([2.0 * inv[:, None] * points,
+                            -inv * np.sum(points * points, axis=1), -inv])
+
+
+def off_data_point_weight(x: list[float], table: np.ndarray) -> float:
+    """β(x) of :func:`off_data_weight` at one point x (d floats), from
+    :func:`off_data_point_table`: one product and one exponential over the support points
+    (for one point numpy's per-call cost dominates). Equal to it up to rounding."""
+    z = table.dot([*x, 1.0, sum(v * v for v in x)])
+    return math.exp(-OFF_DATA_GAIN * float(np.exp(z, out=z).sum()))
 
 
 def _off_data_terms(points: np.ndarray, widths: np.ndarray

@@ -65,6 +65,8 @@ from .base import (
     check_off_data_state,
     duration_margin,
     off_data_field,
+    off_data_point_table,
+    off_data_point_weight,
     state_array,
 )
 
@@ -311,11 +313,13 @@ class DiffeoDS(DynamicalSystem):
         self._point_field = point_field(
             self._maps(), self._latent_target, self.gain_, self.speed_centers_, self._radii,
             self.speed_weights_, self.speed_offset_, self.speed_floor_,
-            distance=self.speed_model == "distance")
+            distance=self.speed_model == "distance", span=self.speed_centers_)
         # the off-data floor β(x) ρ/a, β evaluated on normalized points (the same weight)
-        self._off_terms = (None if len(self.off_data_points_) == 0 else _off_data_terms(
-            (self.off_data_points_ - self.attractor_) / self.scale_,
-            self.off_data_widths_ / self.scale_))
+        self._off_terms = self._off_table = None
+        if len(self.off_data_points_):
+            pts = (self.off_data_points_ - self.attractor_) / self.scale_
+            self._off_terms = _off_data_terms(pts, self.off_data_widths_ / self.scale_)
+            self._off_table = off_data_point_table(pts, self.off_data_widths_ / self.scale_)
         self._off_speed = self.off_data_rate_ / self.gain_
 
     def _off_speed_at(self, U: np.ndarray) -> np.ndarray | float:
@@ -334,13 +338,15 @@ class DiffeoDS(DynamicalSystem):
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
-            scale, field = self.scale_, self._point_field
-            U = (X - self.attractor_) / scale
-            extra = np.broadcast_to(self._off_speed_at(U), (len(X),)).tolist()
-            out = np.array([point_velocity(field, u, extra=e) for u, e in zip(
-                U.tolist(), extra, strict=True)]).reshape(X.shape)
-            out *= scale
-            return out
+            scale, field, table = self.scale_, self._point_field, self._off_table
+            att = self.attractor_.tolist()
+            rows = []
+            for x in X.tolist():
+                u = [(xi - ai) / scale for xi, ai in zip(x, att, strict=True)]
+                extra = 0.0 if table is None else \
+                    self._off_speed * off_data_point_weight(u, table)
+                rows.append([scale * v for v in point_velocity(field, u, extra=extra)])
+            return np.array(rows).reshape(X.shape)
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
             s, W = self._field((X[start:start + CHUNK] - self.attractor_) / self.scale_)

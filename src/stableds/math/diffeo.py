@@ -59,7 +59,7 @@ stable latent system.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -78,6 +78,8 @@ __all__ = [
     "latent_pullback",
     "distance_multiplier",
     "pullback_velocity",
+    "TABLE_STEP",
+    "TABLE_MARGIN",
     "PointField",
     "point_field",
     "point_velocity",
@@ -338,75 +340,154 @@ def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: n
     return W
 
 
+#: The one-point path reads each layer's shift t_l and slope t_l' from cubic Hermite tables
+#: with nodes h apart, ω_max h = TABLE_STEP (ω_max the layer's largest |ω|): the error of
+#: either is at most (ω_max h)⁴ / 384 ≈ 3e-11 times its bound √(2/M) Σ_m |ω_m|^j ‖θ_m‖ ...
+TABLE_STEP = 0.01
+#: ... over the range of the conditioning coordinate that the given points reach, widened by
+#: this (normalized units) on each side; outside it the layer is evaluated exactly.
+TABLE_MARGIN = 2.0
+
+
 @dataclass(frozen=True)
 class PointField:
     """The pulled-back field prepared for one point at a time (:func:`point_velocity`).
 
     Attributes
     ----------
-    layers : tuple of (int, tuple of int, ndarray (2, 2M), ndarray (2M, 2d))
-        Per layer (k, the other coordinates, A, W): with a = sin((s, 1) A), a @ W is
+    layers : tuple of (int, tuple of int, ndarray (2, 2M), ndarray (2M, 2d), tuple or None)
+        Per layer (k, the other coordinates, A, W, table): with a = sin((s, 1) A), a @ W is
         (t(s), t'(s)); A stacks ω‖ω over (β + π/2)‖β, so one sine gives cos and sin
-        (cos x = sin(x + π/2)), and W = [[√(2/M) θ, 0], [0, −√(2/M) ω θ]].
+        (cos x = sin(x + π/2)), and W = [[√(2/M) θ, 0], [0, −√(2/M) ω θ]]. ``table`` is
+        (s₀, 1/h, n, rows): on [s₀, s₀ + n h) row i holds, per other coordinate j, the cubic
+        Hermite coefficients of t_j then of t_j' on [s₀ + ih, s₀ + (i+1)h] in f = (s − s₀)/h − i
+        (:data:`TABLE_STEP`); None: the layer is always evaluated exactly.
     latent_target : tuple of float
         z* = φ(0).
     gain : float
-    center_columns : tuple of ndarray (P,)
-        The speed factor's bump centres, one contiguous array per coordinate.
-    radii : ndarray (P,)
+    bump_table : ndarray (P, d + 2)
+        [−2p_j/r_j², ‖p_j‖²/r_j², 1/r_j²]: q_j² = ‖u − p_j‖²/r_j² is bump_table @ (u, 1, ‖u‖²).
     weights : ndarray (P,)
     offset, floor : float
     distance : bool
         Whether s carries the multiplier μ of :func:`distance_multiplier`.
-    inverse_radii : ndarray (P,)
-        1 / radii.
     """
 
     layers: tuple
     latent_target: tuple
     gain: float
-    center_columns: tuple
-    radii: np.ndarray
+    bump_table: np.ndarray
     weights: np.ndarray
     offset: float
     floor: float
     distance: bool
-    inverse_radii: np.ndarray
+
+    @property
+    def planar(self) -> tuple:
+        """The 2-D loop's per-layer (k, s₀, 1/h, n, rows, A, W) (n = 0 without a table)."""
+        return self._flat()[0]
+
+    @property
+    def reversed_conditioners(self) -> tuple:
+        """k_L, …, k_1."""
+        return self._flat()[1]
+
+    def _flat(self) -> tuple:
+        cached = self.__dict__.get("_flat_cache")
+        if cached is None:
+            cached = (tuple((k, *(t if t is not None else (0.0, 0.0, 0, [])), A, W)
+                            for k, _, A, W, t in self.layers),
+                      tuple(layer[0] for layer in reversed(self.layers)))
+            object.__setattr__(self, "_flat_cache", cached)
+        return cached
+
+
+def _hermite_rows(values: np.ndarray, slopes: np.ndarray, h: float) -> np.ndarray:
+    """Cubic Hermite coefficients (a, b, c, e) of p(f) = a + bf + cf² + ef³ on each interval
+    of nodes h apart, from the values (n + 1, q) and derivatives (n + 1, q): shape (n, q, 4)."""
+    y0, y1, m0, m1 = values[:-1], values[1:], h * slopes[:-1], h * slopes[1:]
+    return np.stack([y0, m0, 3.0 * (y1 - y0) - 2.0 * m0 - m1, 2.0 * (y0 - y1) + m0 + m1],
+                    axis=-1)
+
+
+def _layer_table(omega: np.ndarray, phase: np.ndarray, theta: np.ndarray,
+                 others: tuple[int, ...], lo: float, hi: float) -> tuple | None:
+    """(s₀, 1/h, n, rows) of :class:`PointField` for one layer on [lo, hi]."""
+    w_max = float(np.max(np.abs(omega), initial=0.0))
+    if not others or w_max == 0.0 or not hi > lo:
+        return None
+    h = TABLE_STEP / w_max
+    n = max(int(np.ceil((hi - lo) / h)), 1)
+    nodes = lo + h * np.arange(n + 1)
+    c0 = np.sqrt(2.0 / len(omega))
+    arg = np.multiply.outer(nodes, omega) + phase
+    cos, sin = c0 * np.cos(arg), c0 * np.sin(arg)
+    th = theta[:, list(others)]
+    t, t1 = cos @ th, -(sin * omega) @ th              # t, t'
+    t2 = -(cos * omega ** 2) @ th                      # t''
+    rows = np.concatenate([_hermite_rows(t, t1, h), _hermite_rows(t1, t2, h)], axis=2)
+    # per row: for each other coordinate the 4 coefficients of t, then the 4 of t'
+    rows = np.concatenate([rows[:, :, :4], rows[:, :, 4:]], axis=1).reshape(n, -1)
+    return (float(lo), 1.0 / h, n, rows.tolist())
 
 
 def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
                 centers: np.ndarray, radius: float | np.ndarray, weights: np.ndarray,
-                offset: float, floor: float = 0.0, *, distance: bool = False) -> PointField:
-    """Precompute :class:`PointField` from φ's layers and the speed factor's parameters."""
+                offset: float, floor: float = 0.0, *, distance: bool = False,
+                span: np.ndarray | None = None) -> PointField:
+    """Precompute :class:`PointField` from φ's layers and the speed factor's parameters.
+
+    ``span`` (n, d): normalized points whose path through the layers sets each layer's
+    table range (widened by :data:`TABLE_MARGIN`); None: no tables (every layer exact).
+    With tables, z* is φ(0) as the tables give it (``latent_target`` is then not used), so
+    that the attractor stays an exact equilibrium of the one-point field.
+    """
     M = maps.frequencies.shape[1] if maps.frequencies.ndim == 2 else 1
     d = maps.weights.shape[2]
     c0 = np.sqrt(2.0 / max(M, 1))
+    Y = None if span is None or len(span) == 0 else np.array(span, dtype=float).reshape(-1, d)
     layers = []
     for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
                                       maps.weights, strict=True):
+        k = int(k)
+        others = tuple(j for j in range(d) if j != k)
         A = np.vstack([np.concatenate([omega, omega]),
                        np.concatenate([phase + 0.5 * np.pi, phase])])
         W = np.zeros((2 * M, 2 * d))
         W[:M, :d] = c0 * theta
         W[M:, d:] = -c0 * omega[:, None] * theta
-        layers.append((int(k), tuple(j for j in range(d) if j != int(k)), A, W))
+        table = None
+        if Y is not None:
+            table = _layer_table(omega, phase, theta, others, float(Y[:, k].min()) -
+                                 TABLE_MARGIN, float(Y[:, k].max()) + TABLE_MARGIN)
+            Y += c0 * np.cos(np.multiply.outer(Y[:, k], omega) + phase) @ theta
+        layers.append((k, others, A, W, table))
     C = np.asarray(centers, dtype=float).reshape(-1, d)
-    radii = np.broadcast_to(np.asarray(radius, dtype=float), (len(C),)).copy()
-    return PointField(layers=tuple(layers),
-                      latent_target=tuple(float(v) for v in latent_target), gain=float(gain),
-                      center_columns=tuple(C[:, j].copy() for j in range(d)), radii=radii,
-                      weights=np.asarray(weights, dtype=float), offset=float(offset),
-                      floor=float(floor), distance=bool(distance), inverse_radii=1.0 / radii)
+    r2 = np.broadcast_to(np.asarray(radius, dtype=float), (len(C),)) ** 2
+    bump_table = np.column_stack([-2.0 * C / r2[:, None], np.sum(C * C, axis=1) / r2,
+                                  1.0 / r2]) if len(C) else np.zeros((0, d + 2))
+    field = PointField(layers=tuple(layers),
+                       latent_target=tuple(float(v) for v in latent_target), gain=float(gain),
+                       bump_table=bump_table, weights=np.asarray(weights, dtype=float),
+                       offset=float(offset), floor=float(floor), distance=bool(distance))
+    if Y is None:
+        return field
+    # z* as the tables give it, so that the attractor stays an exact equilibrium
+    zero = replace(field, latent_target=(0.0,) * d)
+    z_star = (_planar_pullback if d == 2 else _pullback)(zero, [0.0] * d)[1]
+    return replace(field, latent_target=tuple(z_star))
 
 
 def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0) -> list[float]:
     """u̇ = −a s(u) J_φ(u)⁻¹ (φ(u) − z*) at one normalized point, as a list of d floats.
 
     The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
-    rounding), computed without forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and
-    since t_l' has a zero k-th entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ E is E with
-    w ← w − t_l' w_k applied for l = L, …, 1. One sine call and two small products per layer,
-    the rest in Python floats (numpy's per-call cost dominates for one point).
+    rounding, or to the tables' ~1e-10 where a layer reads its table), computed without
+    forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and since t_l' has a zero k-th
+    entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ E is E with w ← w − t_l' w_k applied for
+    l = L, …, 1. Each layer's t_l and t_l' come from its cubic Hermite table (pure Python) or,
+    outside it, from one sine call and two small products; the speed factor's bumps from one
+    product with :attr:`PointField.bump_table`.
 
     Parameters
     ----------
@@ -416,37 +497,101 @@ def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0) -> 
     extra : float, default 0
         A term ≥ 0 added to s at this point (the learner's off-data floor).
     """
-    y = list(u)
-    buf = np.ones(2)
+    if len(u) == 2:
+        w, e = _planar_pullback(field, u)
+    else:
+        w, e = _pullback(field, u)
+    return _speed_times(field, u, w, e, extra)
+
+
+def _planar_pullback(field: PointField, u: list[float]) -> tuple[list[float], list[float]]:
+    """(J_φ⁻¹E, E) at one point in 2-D: :func:`_pullback` with the two coordinates in
+    locals (each layer shifts the one it does not condition on)."""
+    y0, y1 = u
     slopes = []
-    d = len(y)
-    for k, others, A, W in field.layers:
-        buf[0] = y[k]
-        a = buf.dot(A)
+    push = slopes.append
+    for k, s0, inv_h, n, rows, A, W in field.planar:
+        s = y1 if k else y0
+        x = (s - s0) * inv_h
+        if 0.0 <= x < n:
+            i = int(x)
+            f = x - i
+            c = rows[i]
+            push(c[4] + f * (c[5] + f * (c[6] + f * c[7])))
+            if k:
+                y0 += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
+            else:
+                y1 += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
+            continue
+        a = np.array((s, 1.0)).dot(A)
         np.sin(a, out=a)
         r = a.dot(W).tolist()
+        if k:
+            y0 += r[0]
+            push(r[2])
+        else:
+            y1 += r[1]
+            push(r[3])
+    z0, z1 = field.latent_target
+    e0, e1 = y0 - z0, y1 - z1
+    w0, w1 = e0, e1
+    for k, v in zip(field.reversed_conditioners, reversed(slopes), strict=True):
+        if k:
+            w0 -= v * w1
+        else:
+            w1 -= v * w0
+    return [w0, w1], [e0, e1]
+
+
+def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[float]]:
+    """(J_φ⁻¹E, E), E = φ(u) − z*, at one point (d floats each)."""
+    y = list(u)
+    slopes = []
+    for k, others, A, W, table in field.layers:
+        if table is not None:
+            s0, inv_h, n, rows = table
+            x = (y[k] - s0) * inv_h
+            if 0.0 <= x < n:
+                i = int(x)
+                f = x - i
+                c = rows[i]
+                if len(others) == 1:
+                    y[others[0]] += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
+                    slopes.append((c[4] + f * (c[5] + f * (c[6] + f * c[7])),))
+                    continue
+                q = len(others)
+                sl = []
+                for m, j in enumerate(others):
+                    b, g = 4 * m, 4 * (q + m)
+                    y[j] += c[b] + f * (c[b + 1] + f * (c[b + 2] + f * c[b + 3]))
+                    sl.append(c[g] + f * (c[g + 1] + f * (c[g + 2] + f * c[g + 3])))
+                slopes.append(sl)
+                continue
+        a = np.array((y[k], 1.0)).dot(A)
+        np.sin(a, out=a)
+        r = a.dot(W).tolist()
+        d = len(y)
         for j in others:
             y[j] += r[j]
-        slopes.append(r)
+        slopes.append([r[d + j] for j in others])
     e = [yj - zj for yj, zj in zip(y, field.latent_target, strict=True)]
     w = list(e)
-    for (k, others, _, _), r in zip(reversed(field.layers), reversed(slopes), strict=True):
+    for (k, others, _, _, _), sl in zip(reversed(field.layers), reversed(slopes), strict=True):
         wk = w[k]
-        for j in others:
-            w[j] -= r[d + j] * wk
+        for j, v in zip(others, sl, strict=True):
+            w[j] -= v * wk
+    return w, e
+
+
+def _speed_times(field: PointField, u: list[float], w: list[float], e: list[float],
+                 extra: float) -> list[float]:
+    """−a s(u) w for the pulled-back w = J_φ⁻¹E at one point (:func:`point_velocity`)."""
     # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ
     sigma = field.offset
     if len(field.weights):
-        d2 = None
-        for column, uj in zip(field.center_columns, u, strict=True):
-            diff = column - uj
-            diff *= diff
-            if d2 is None:
-                d2 = diff
-            else:
-                d2 += diff
-        q = np.sqrt(d2, out=d2)
-        q *= field.inverse_radii
+        q = field.bump_table.dot([*u, 1.0, sum(v * v for v in u)])
+        np.maximum(q, 0.0, out=q)
+        np.sqrt(q, out=q)
         np.minimum(q, 1.0, out=q)                # ρ = (1 − q)⁴ (4q + 1), 0 for q ≥ 1
         t = 1.0 - q
         t *= t
