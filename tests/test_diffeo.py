@@ -294,7 +294,7 @@ def test_layer_tables_are_accurate_and_exact_at_their_nodes():
     assert err < 1e-9
     # the table of layer 0: n intervals of 8 coefficients per shifted coordinate
     s0, inv_h, n, rows = field.layers[0][4]
-    assert n > 100 and len(rows) == n and len(rows[0]) == 8 * 2
+    assert n > 100 and len(rows) == n * 8 * 2
 
 
 def test_off_data_point_weight_equals_the_batch_weight():

@@ -59,6 +59,7 @@ stable latent system.
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -359,8 +360,9 @@ class PointField:
         Per layer (k, the other coordinates, A, W, table): with a = sin((s, 1) A), a @ W is
         (t(s), t'(s)); A stacks ω‖ω over (β + π/2)‖β, so one sine gives cos and sin
         (cos x = sin(x + π/2)), and W = [[√(2/M) θ, 0], [0, −√(2/M) ω θ]]. ``table`` is
-        (s₀, 1/h, n, rows): on [s₀, s₀ + n h) row i holds, per other coordinate j, the cubic
-        Hermite coefficients of t_j then of t_j' on [s₀ + ih, s₀ + (i+1)h] in f = (s − s₀)/h − i
+        (s₀, 1/h, n, rows): on [s₀, s₀ + n h) row i (8(d − 1) floats of the flat array
+        ``rows``, from 8(d − 1)i) holds the cubic Hermite coefficients of t_j for each other
+        coordinate j, then those of t_j', on [s₀ + ih, s₀ + (i+1)h] in f = (s − s₀)/h − i
         (:data:`TABLE_STEP`); None: the layer is always evaluated exactly.
     latent_target : tuple of float
         z* = φ(0).
@@ -395,7 +397,7 @@ class PointField:
     def _flat(self) -> tuple:
         cached = self.__dict__.get("_flat_cache")
         if cached is None:
-            cached = (tuple((k, *(t if t is not None else (0.0, 0.0, 0, [])), A, W)
+            cached = (tuple((k, *(t if t is not None else (0.0, 0.0, 0, array("d"))), A, W)
                             for k, _, A, W, t in self.layers),
                       tuple(layer[0] for layer in reversed(self.layers)))
             object.__setattr__(self, "_flat_cache", cached)
@@ -428,7 +430,7 @@ def _layer_table(omega: np.ndarray, phase: np.ndarray, theta: np.ndarray,
     rows = np.concatenate([_hermite_rows(t, t1, h), _hermite_rows(t1, t2, h)], axis=2)
     # per row: for each other coordinate the 4 coefficients of t, then the 4 of t'
     rows = np.concatenate([rows[:, :, :4], rows[:, :, 4:]], axis=1).reshape(n, -1)
-    return (float(lo), 1.0 / h, n, rows.tolist())
+    return (float(lo), 1.0 / h, n, array("d", rows.ravel()))   # 8 bytes a coefficient
 
 
 def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
@@ -516,12 +518,13 @@ def _planar_pullback(field: PointField, u: list[float]) -> tuple[list[float], li
         if 0.0 <= x < n:
             i = int(x)
             f = x - i
-            c = rows[i]
-            push(c[4] + f * (c[5] + f * (c[6] + f * c[7])))
+            b = 8 * i
+            push(rows[b + 4] + f * (rows[b + 5] + f * (rows[b + 6] + f * rows[b + 7])))
+            t = rows[b] + f * (rows[b + 1] + f * (rows[b + 2] + f * rows[b + 3]))
             if k:
-                y0 += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
+                y0 += t
             else:
-                y1 += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
+                y1 += t
             continue
         a = np.array((s, 1.0)).dot(A)
         np.sin(a, out=a)
@@ -554,15 +557,12 @@ def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[floa
             if 0.0 <= x < n:
                 i = int(x)
                 f = x - i
-                c = rows[i]
-                if len(others) == 1:
-                    y[others[0]] += c[0] + f * (c[1] + f * (c[2] + f * c[3]))
-                    slopes.append((c[4] + f * (c[5] + f * (c[6] + f * c[7])),))
-                    continue
                 q = len(others)
+                row = 8 * q * i
                 sl = []
                 for m, j in enumerate(others):
-                    b, g = 4 * m, 4 * (q + m)
+                    b, g = row + 4 * m, row + 4 * (q + m)
+                    c = rows
                     y[j] += c[b] + f * (c[b + 1] + f * (c[b + 2] + f * c[b + 3]))
                     sl.append(c[g] + f * (c[g + 1] + f * (c[g + 2] + f * c[g + 3])))
                 slopes.append(sl)
