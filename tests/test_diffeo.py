@@ -191,6 +191,11 @@ def test_model_file_round_trip_and_tampered_files(model, tmp_path):
     del doc["certificate"]                       # without the summary: loads, but fails
     bad.write_text(json.dumps(doc))
     assert not load(bad).stability_certificate().holds
+    doc = json.loads(path.read_text())
+    doc["state"]["off_data_rate_"] = 0.0         # off_data="contract" needs a rate > 0
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="off_data='contract' needs"):
+        load(bad)
 
 
 def test_three_and_one_dimensional_data():
