@@ -8,9 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stableds import Demonstrations, DiffeoDS, load, rollout, save
+from stableds.ds.base import off_data_weight
 from stableds.exceptions import DataError, ModelFileError
 from stableds.math import diffeo as D
 from stableds.methods import make_model
+from stableds.metrics import grid_starts
 
 SMALL = {"n_layers": 4, "n_features": 16, "max_iter": 80}
 
@@ -147,6 +149,8 @@ def test_v_decreases_far_outside_the_data(model, direction, distance):
     assert v_dot < 0
     rate = -v_dot / V(x)
     assert rate >= model.stability_certificate().rate * (1 - 1e-4)
+    # far off the data (β = 1) the off-data floor alone gives the latent rate 2ρ
+    assert rate >= 2.0 * model.off_data_rate_ * (1 - 1e-4)
 
 
 def test_rollouts_arrive_within_the_certificate_bound(model):
@@ -187,6 +191,11 @@ def test_model_file_round_trip_and_tampered_files(model, tmp_path):
     del doc["certificate"]                       # without the summary: loads, but fails
     bad.write_text(json.dumps(doc))
     assert not load(bad).stability_certificate().holds
+    doc = json.loads(path.read_text())
+    doc["state"]["off_data_rate_"] = 0.0         # off_data="contract" needs a rate > 0
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="off_data='contract' needs"):
+        load(bad)
 
 
 def test_three_and_one_dimensional_data():
@@ -269,6 +278,28 @@ def test_point_velocity_equals_the_batch_field(seed, d, spread):
     batch = D.pullback_velocity(U, maps, z_star, 0.7, s)
     point = np.array([D.point_velocity(field, u.tolist()) for u in U])
     assert np.allclose(point, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    # with the layers' Hermite tables over the span of a few points (points beyond it are
+    # evaluated exactly): equal to the tables' error, ~(ω_max h)⁴/384 of the layer bounds
+    tabled = D.point_field(maps, z_star, 0.7, centers, 0.6, eta, offset, floor,
+                           span=rng.normal(size=(5, d)))
+    assert d == 1 or any(layer[4] is not None for layer in tabled.layers)
+    point = np.array([D.point_velocity(tabled, u.tolist()) for u in U])
+    assert np.allclose(point, batch, rtol=1e-8, atol=1e-9 * np.abs(batch).max())
+
+
+def test_layer_tables_are_accurate_and_exact_at_their_nodes():
+    maps = _maps(3, d=3, scale=1.0)
+    z_star = D.coupling_forward(np.zeros((1, 3)), maps)[0][0]
+    field = D.point_field(maps, z_star, 1.0, np.zeros((0, 3)), 1.0, np.zeros(0), 0.0,
+                          span=np.zeros((1, 3)))
+    U = np.random.default_rng(0).uniform(-1.5, 1.5, size=(200, 3))   # inside every table
+    E, W = D.latent_pullback(U, maps, z_star)
+    point = np.array([D.point_velocity(field, u.tolist()) for u in U])
+    err = np.abs(point + W).max() / np.abs(W).max()
+    assert err < 1e-9
+    # the table of layer 0: n intervals of 8 coefficients per shifted coordinate
+    s0, inv_h, n, rows = field.layers[0][4]
+    assert n > 100 and len(rows) == n * 8 * 2
 
 
 def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
@@ -279,7 +310,7 @@ def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
     assert np.array_equal(model.predict(X), fast)                  # small batch: point path
     monkeypatch.setattr(module, "POINT_BATCH", 0)
     batch = model.predict(X)
-    assert np.allclose(fast, batch, rtol=1e-12, atol=1e-12 * np.abs(batch).max())
+    assert np.allclose(fast, batch, rtol=1e-9, atol=1e-9 * np.abs(batch).max())
     assert model.predict(X[0]).shape == (2,)
 
 
@@ -288,16 +319,19 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
     # speed_model setting: they load as speed_model="ratio" (s = s_floor + e^σ) and give the
     # field they were written with.
     demos = _turning_demos()
-    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1).fit(demos)
+    old = DiffeoDS(**SMALL, speed_model="ratio", speed_radius=0.1, off_data="mixture").fit(demos)
     path = tmp_path / "old.json"
     save(old, path)
     doc = json.loads(path.read_text())
-    del doc["params"]["speed_model"]
+    del doc["params"]["speed_model"], doc["params"]["off_data"]
+    for name in ("off_data_points_", "off_data_widths_", "off_data_rate_"):
+        del doc["state"][name]
     doc["params"]["speed_radius"] = 0.1
     doc["state"]["speed_radius_"] = 0.1
     path.write_text(json.dumps(doc))
     back = load(path)
     assert back.speed_model == "ratio" and back.speed_radius_ == 0.1
+    assert back.off_data == "mixture" and len(back.off_data_points_) == 0
     X = np.random.default_rng(5).normal(size=(30, 2)) * 8
     assert np.allclose(back.predict(X), old.predict(X), rtol=1e-12, atol=1e-12)
     assert back.stability_certificate().holds
@@ -310,14 +344,45 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
 
 
 def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
-    # s = s_floor + e^σ μ, μ = ‖E‖/‖J⁻¹E‖: ‖f‖ = ℓa (s_floor ‖J⁻¹E‖ + e^σ ‖E‖)
+    # s = s_floor + e^σ μ + β ρ/a, μ = ‖E‖/‖J⁻¹E‖:
+    # ‖f‖ = ℓa ((s_floor + β ρ/a) ‖J⁻¹E‖ + e^σ ‖E‖), β the off-data weight at x
     X = np.random.default_rng(6).normal(size=(50, 2)) * 10
     U = (X - model.attractor_) / model.scale_
     E, W = D.latent_pullback(U, model._maps(), model._latent_target)
     sigma = np.log(D.speed_field(U, model.speed_centers_, model.speed_radius_,
                                  model.speed_weights_, model.speed_offset_))
-    want = model.scale_ * model.gain_ * (model.speed_floor_ * np.linalg.norm(W, axis=1)
+    beta = off_data_weight(X, model.off_data_points_, model.off_data_widths_)
+    assert beta.max() > 0.5 and beta.min() < 0.5    # points on and off the data
+    floor = model.speed_floor_ + beta * model.off_data_rate_ / model.gain_
+    want = model.scale_ * model.gain_ * (floor * np.linalg.norm(W, axis=1)
                                          + np.exp(sigma) * np.linalg.norm(E, axis=1))
     assert np.allclose(np.linalg.norm(model.predict(X), axis=1), want, rtol=1e-10)
     mu = D.distance_multiplier(E, W)
     assert np.all(mu >= 1.0 / D.inverse_lipschitz_bound(model._maps()) * (1 - 1e-12))
+
+
+def test_off_data_floor_brings_every_grid_start_in_quickly():
+    # Off the demos the learned speed factor can be small (σ = σ₀, and μ small where φ⁻¹
+    # stretches); the off-data floor β ρ/a gives a latent rate ≥ ρβ ≥ 3/T·β there. Here the
+    # slowest grid start takes 1.05 T with it and 2.0 T without.
+    demos = _turning_demos()
+    T = demos.longest_duration
+    floor = DiffeoDS(**SMALL).fit(demos)
+    bare = DiffeoDS(**SMALL, off_data="mixture").fit(demos)
+    assert floor.off_data_rate_ >= 3.0 / T * (1 - 1e-9)
+    starts = grid_starts(demos)
+    kw = {"dt": 0.01, "tol": 0.05, "max_steps": int(1.5 * T / 0.01), "method": "rk4"}
+    assert rollout(floor, starts, **kw).converged_fraction == 1.0
+    assert rollout(bare, starts, **kw).converged_fraction < 1.0
+    # the floor only adds speed: the certificate is the same as without it, and on the
+    # training points the field is unchanged to the weight's 2e-3·ρ/a
+    assert floor.stability_certificate().rate == pytest.approx(bare.stability_certificate().rate)
+    s_floor, _ = floor._field((demos.X - floor.attractor_) / floor.scale_)
+    s_bare, _ = bare._field((demos.X - bare.attractor_) / bare.scale_)
+    assert np.all(s_floor >= s_bare)
+    assert np.all(s_floor - s_bare <= 3e-3 * floor.off_data_rate_ / floor.gain_)
+    far = starts[np.argmax(np.linalg.norm(starts, axis=1))][None]
+    s_far, _ = floor._field((far - floor.attractor_) / floor.scale_)
+    assert s_far[0] >= floor.off_data_rate_ / floor.gain_ * 0.99
+    with pytest.raises(ValueError, match="off_data must be one of 'contract', 'mixture'"):
+        DiffeoDS(**SMALL, off_data="blend").fit(demos)
