@@ -13,8 +13,9 @@ corner of the demonstration are exempt). Prints, per method, the largest turn ov
 set, the 1 mm steps turning > 20 degrees (all / outside the demos' corners), the learned
 temperatures τ of the scheduling weights, and PASS/FAIL.
 
-Data: five LASA shapes (the lead runs the full 30), builtin:thesis3d (centimetres: 1 mm is
-0.1 units) and the positions of builtin:pose6d (metres: 1 mm is 0.001).
+Data: five LASA shapes (the lead runs the full 30), builtin:thesis3d and the positions of
+builtin:pose6d. 1 mm in data units comes from the length unit the data carry
+(``Demonstrations.length_unit``: LASA mm, thesis3d cm, pose6d m).
 
 Run: python benchmarks/field_turn.py [--methods gmr,seds,...] [--shapes Angle,Sshape,...]
      [--temperatures default,1,auto]
@@ -29,6 +30,7 @@ import warnings
 import numpy as np
 
 from stableds.data import load_builtin, load_lasa
+from stableds.demos import LENGTH_UNITS
 from stableds.ds.base import TURN_LIMIT_DEG, corner_steps
 from stableds.methods import make_model
 from stableds.metrics import field_turn_along, path_turn
@@ -42,11 +44,11 @@ METHODS = ("gmr", "seds", "lpvds-pqlf", "lpvds-damm-pqlf")
 
 
 def _datasets(shapes: list[str]):
-    for name in shapes:
-        yield f"lasa:{name}", load_lasa(name, subsample=2), 1.0  # LASA: millimetres
-    yield "builtin:thesis3d", load_builtin("thesis3d"), 0.1    # centimetres
-    pose = load_builtin("pose6d")
-    yield "builtin:pose6d (position)", pose.position_demos(), 1e-3  # metres
+    sets = [(f"lasa:{name}", load_lasa(name, subsample=2)) for name in shapes]
+    sets += [("builtin:thesis3d", load_builtin("thesis3d")),
+             ("builtin:pose6d (position)", load_builtin("pose6d").position_demos())]
+    for name, demos in sets:
+        yield name, demos, 1e-3 / LENGTH_UNITS[demos.length_unit]  # 1 mm in data units
 
 
 def main() -> None:

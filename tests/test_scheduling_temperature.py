@@ -118,6 +118,7 @@ def test_auto_tempers_only_as_far_as_the_turn_check_needs(monkeypatch):
 
     class Demos:
         positions = [path]
+        length_unit = None  # the 1 % rule
 
     # Velocities the field matches equally badly at every τ (the error budget off).
     X, V = path, np.zeros_like(path)
@@ -145,6 +146,7 @@ def test_auto_keeps_the_training_error_within_the_budget():
 
     class Demos:
         positions = [path]
+        length_unit = None  # the 1 % rule
 
     V = _field(w, mu, cov, A, b)(path)
     assert scheduling_temperature("auto", path, V, x_star, Demos, w, mu, cov, A, b) == 1.0
@@ -196,11 +198,10 @@ def test_auto_smoothing_lowers_the_turn_along_the_demos(worm_models):
 
     assert peak(plain) > 25.0          # the sharp switch of the plain posterior
     assert peak(smooth) < 0.95 * peak(plain)
-    # The rule's own check (steps of 1/60 of the mean arc length, corners exempt) fails at
+    # The rule's own check (steps of 1 mm, Worm's unit being mm; corners exempt) fails at
     # τ = 1 and passes at the chosen τ; τ is applied after the fit: the same A_k.
-    step = TURN_STEP_FRACTION * np.mean([np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))
-                                         for p in demos.positions])
-    paths = [resample_by_arc_length(p, step) for p in demos.positions]
+    assert demos.length_unit == "mm" and smooth.length_unit_ == "mm"
+    paths = [resample_by_arc_length(p, 1.0) for p in demos.positions]
     assert field_turn_excess(plain.predict, paths, plain.attractor_)[0] > 0
     assert field_turn_excess(smooth.predict, paths, smooth.attractor_)[0] == 0
     np.testing.assert_array_equal(plain.A_, smooth.A_)

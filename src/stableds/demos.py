@@ -33,6 +33,8 @@ __all__ = [
     "MAX_FIT_SAMPLES",
     "shift_to_attractor",
     "train_test_split",
+    "LENGTH_UNITS",
+    "check_length_unit",
 ]
 
 MIN_SAMPLES = 3
@@ -43,6 +45,25 @@ VELOCITY_METHODS = ("forward", "central")
 #: benchmarks are never thinned; low enough that the slowest method, SEDS, fits a thinned
 #: 10⁶-row recording within a minute (``benchmarks/README.md``, "Scale (issue 19)").
 MAX_FIT_SAMPLES = 10_000
+#: The length units positions may be given in, and their size in metres
+#: (``Demonstrations.length_unit``; None: not known).
+LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def check_length_unit(value: Any, name: str = "length_unit") -> str | None:
+    """A length unit: one of :data:`LENGTH_UNITS` (case-insensitive), or None (unknown).
+
+    Raises
+    ------
+    DataError
+        Naming the argument, the value received and the accepted units.
+    """
+    if value is None:
+        return None
+    if isinstance(value, str) and value.strip().lower() in LENGTH_UNITS:
+        return value.strip().lower()
+    raise DataError(f"{name} must be one of {', '.join(LENGTH_UNITS)} (the unit of the "
+                    f"positions) or None (not known); got {value!r}.")
 
 
 def _freeze(arr: np.ndarray) -> np.ndarray:
@@ -69,6 +90,12 @@ class Demonstrations:
         True when the attractor was given (to :meth:`from_arrays`, :meth:`with_attractor`, or
         by the file), False when it is the mean of the demos' last points. Models fit to a
         given attractor as is; an inferred one is refused when the last points spread.
+    length_unit : {"mm", "cm", "m"} or None
+        The unit of the positions, when known (:data:`LENGTH_UNITS`): the named sets carry
+        theirs (LASA mm, ``builtin:thesis3d`` cm, ``builtin:pose6d`` and the RoboTasks
+        recordings m), files get it from ``length_unit=`` of the loaders. Kept by every function here, by :meth:`subset` and by slicing; the
+        learners' smoothness check steps 1 mm along the demonstrations when it is known
+        (:func:`stableds.ds.base.turn_step`).
     """
 
     positions: tuple[np.ndarray, ...]
@@ -78,6 +105,7 @@ class Demonstrations:
     name: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
     attractor_given: bool = False
+    length_unit: str | None = None
 
     @classmethod
     def from_arrays(
@@ -90,6 +118,7 @@ class Demonstrations:
         attractor: Any = None,
         velocity_method: str = "forward",
         name: str = "",
+        length_unit: str | None = None,
     ) -> Demonstrations:
         """Validate raw arrays and build demonstrations.
 
@@ -109,15 +138,18 @@ class Demonstrations:
             Finite-difference scheme for missing velocities.
         name : str
             Label for reports.
+        length_unit : {"mm", "cm", "m"}, optional
+            The unit of the positions (None: not known).
 
         Raises
         ------
         DataError
             Empty input, NaN/inf values, demos of different dimension, a demo with fewer than
-            3 points, velocities or times whose length does not match the positions, or times
-            that do not increase.
+            3 points, velocities or times whose length does not match the positions, times
+            that do not increase, or an unknown ``length_unit``.
         """
         check_option(velocity_method, "velocity_method", VELOCITY_METHODS)
+        unit = check_length_unit(length_unit)
         pos = _split_demos(positions, "positions")
         dims = {p.shape[1] for p in pos}
         if len(dims) != 1:
@@ -171,6 +203,7 @@ class Demonstrations:
             attractor=_freeze(target),
             name=name,
             attractor_given=attractor is not None,
+            length_unit=unit,
         )
 
     # -- views -------------------------------------------------------------------------------
@@ -254,7 +287,8 @@ class Demonstrations:
         lengths = [len(p) for p in self.positions]
         return (
             f"Demonstrations(name={self.name!r}, n_demos={self.n_demos}, n_dims={self.n_dims}, "
-            f"lengths={lengths}, attractor={np.round(self.attractor, 4).tolist()})"
+            f"lengths={lengths}, attractor={np.round(self.attractor, 4).tolist()}, "
+            f"length_unit={self.length_unit!r})"
         )
 
 
@@ -382,7 +416,7 @@ def smooth(demos: Demonstrations, *, window: int = 11, order: int = 3,
     for p in demos.positions:
         w = min(window, len(p) if len(p) % 2 else len(p) - 1)
         new_pos.append(savgol_filter(p, w, min(order, w - 1), axis=0) if w > order else p)
-    return _same_attractor(demos, Demonstrations.from_arrays(
+    return _handed_on(demos, Demonstrations.from_arrays(
         new_pos, times=list(demos.times), attractor=demos.attractor,
         velocity_method=velocity_method, name=demos.name))
 
@@ -399,7 +433,7 @@ def trim_to_attractor(demos: Demonstrations, *, velocity_method: str = "forward"
         end = max(int(np.argmin(np.linalg.norm(p - demos.attractor, axis=1))), MIN_SAMPLES - 1)
         pos.append(p[: end + 1])
         tim.append(t[: end + 1])
-    return _same_attractor(demos, Demonstrations.from_arrays(
+    return _handed_on(demos, Demonstrations.from_arrays(
         pos, times=tim, attractor=demos.attractor, velocity_method=velocity_method,
         name=demos.name))
 
@@ -407,7 +441,7 @@ def trim_to_attractor(demos: Demonstrations, *, velocity_method: str = "forward"
 def subsample(demos: Demonstrations, step: int = 2) -> Demonstrations:
     """Keep every ``step``-th sample of each demo (velocities are kept, not recomputed)."""
     step = check_positive_int(step, "step")
-    return _same_attractor(demos, Demonstrations.from_arrays(
+    return _handed_on(demos, Demonstrations.from_arrays(
         [p[::step] for p in demos.positions],
         [v[::step] for v in demos.velocities],
         [t[::step] for t in demos.times],
@@ -547,7 +581,7 @@ def limit_samples(demos: Demonstrations, max_samples: int | None = MAX_FIT_SAMPL
 
 def shift_to_attractor(demos: Demonstrations) -> Demonstrations:
     """Express positions in the attractor frame (attractor moved to the origin)."""
-    return _same_attractor(demos, Demonstrations.from_arrays(
+    return _handed_on(demos, Demonstrations.from_arrays(
         [p - demos.attractor for p in demos.positions],
         list(demos.velocities),
         list(demos.times),
@@ -556,10 +590,11 @@ def shift_to_attractor(demos: Demonstrations) -> Demonstrations:
     ))
 
 
-def _same_attractor(source: Demonstrations, derived: Demonstrations) -> Demonstrations:
-    """``derived`` (made from ``source`` by a preprocessing step that hands its attractor on)
-    with ``source``'s ``attractor_given``."""
-    return replace(derived, attractor_given=source.attractor_given)
+def _handed_on(source: Demonstrations, derived: Demonstrations) -> Demonstrations:
+    """``derived`` (made from ``source`` by a preprocessing step that hands its attractor and
+    positions' scale on) with ``source``'s ``attractor_given`` and ``length_unit``."""
+    return replace(derived, attractor_given=source.attractor_given,
+                   length_unit=source.length_unit)
 
 
 def train_test_split(demos: Demonstrations, *, test_size: int | float = 0.3,

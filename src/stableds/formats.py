@@ -372,6 +372,7 @@ def model_from_lpvds_yaml(text: str, *, source: str = "lpvDS YAML text") -> LPVD
     model.P_ = p["P"]
     model.margin_ = p["margin"]
     model.temperature_ = 1.0
+    model.length_unit_ = None  # lpvDS-lib files carry no length unit
     for name, value in (("weights_", weights), ("means_", p["means"]),
                         ("covariances_", p["Sigma"]), ("A_", p["A"]),
                         ("b_", attractor_offsets(p["A"], p["attractor"])),

@@ -28,6 +28,7 @@ from .demos import (
     _freeze,
     _make_times,
     _split_demos,
+    check_length_unit,
     demo_indices,
     finite_differences,
     median_period,
@@ -63,6 +64,9 @@ class PoseDemonstrations:
     name : str
     notes : tuple of str
         What validation changed (normalized or sign-flipped quaternions).
+    length_unit : {"mm", "cm", "m"} or None
+        The unit of the positions, when known (as :attr:`Demonstrations.length_unit
+        <stableds.demos.Demonstrations>`; handed on by :meth:`position_demos`).
     """
 
     positions: tuple[np.ndarray, ...]
@@ -74,6 +78,7 @@ class PoseDemonstrations:
     attractor_quaternion: np.ndarray
     name: str = ""
     notes: tuple[str, ...] = ()
+    length_unit: str | None = None
 
     @classmethod
     def from_arrays(
@@ -89,6 +94,7 @@ class PoseDemonstrations:
         velocity_method: str = "forward",
         angular_frame: str = "world",
         name: str = "",
+        length_unit: str | None = None,
     ) -> PoseDemonstrations:
         """Validate raw arrays and build pose demonstrations.
 
@@ -116,6 +122,8 @@ class PoseDemonstrations:
             Frame of the given ``angular_velocities``; body-frame values are rotated to the
             world frame, ``ω = R(q) ω_b``.
         name : str
+        length_unit : {"mm", "cm", "m"}, optional
+            The unit of the positions (None: not known).
 
         Raises
         ------
@@ -127,6 +135,7 @@ class PoseDemonstrations:
         """
         check_option(velocity_method, "velocity_method", VELOCITY_METHODS)
         check_option(angular_frame, "angular_frame", quat.FRAMES)
+        unit = check_length_unit(length_unit)
         pos = _columns(_split_demos(positions, "positions"), "positions", 3, "x, y, z")
         quats = _matching(quaternions, "quaternions", pos, 4, "w, x, y, z")
         for m, p in enumerate(pos):
@@ -162,19 +171,20 @@ class PoseDemonstrations:
             attractor_quaternion=_freeze(goal_q),
             name=name,
             notes=tuple(notes),
+            length_unit=unit,
         )
 
     @classmethod
     def from_poses(cls, poses: Sequence[Any] | np.ndarray, times: Any = None, *,
                    dt: float | None = None, attractor: Any = None,
                    velocity_method: str = "forward",
-                   name: str = "") -> PoseDemonstrations:
+                   name: str = "", length_unit: str | None = None) -> PoseDemonstrations:
         """Build from 7-column pose arrays ``(x, y, z, qw, qx, qy, qz)``.
 
         Parameters
         ----------
         poses : sequence of array-like (T_m, 7), or array (M, T, 7) or (T, 7)
-        times, dt, attractor, velocity_method, name
+        times, dt, attractor, velocity_method, name, length_unit
             As in :meth:`from_arrays`.
 
         Raises
@@ -185,7 +195,8 @@ class PoseDemonstrations:
         arrays = _columns(_split_demos(poses, "poses"), "poses", 7, "x, y, z, qw, qx, qy, qz")
         return cls.from_arrays([a[:, :3] for a in arrays], [a[:, 3:] for a in arrays],
                                times=times, dt=dt, attractor=attractor,
-                               velocity_method=velocity_method, name=name)
+                               velocity_method=velocity_method, name=name,
+                               length_unit=length_unit)
 
     # -- views -------------------------------------------------------------------------------
     @property
@@ -234,7 +245,7 @@ class PoseDemonstrations:
         """The positions and linear velocities as :class:`~stableds.demos.Demonstrations`."""
         return Demonstrations.from_arrays(list(self.positions), list(self.linear_velocities),
                                           list(self.times), attractor=self.attractor_position,
-                                          name=self.name)
+                                          name=self.name, length_unit=self.length_unit)
 
     def subset(self, indices: Sequence[int]) -> PoseDemonstrations:
         """The demonstrations at ``indices`` (same attractor)."""

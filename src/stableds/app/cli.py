@@ -208,7 +208,7 @@ def _bag_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _load_data(spec: str, subsample: int, kind: str = "position", dt: float | None = None,
-               **bag: Any) -> Any:
+               length_unit: str | None = None, **bag: Any) -> Any:
     from ..data import load_data
     from ..demos import Demonstrations
     from ..demos import subsample as subsample_demos
@@ -221,7 +221,7 @@ def _load_data(spec: str, subsample: int, kind: str = "position", dt: float | No
             raise ValueError(f"--dt is the sampling period of data files without time stamps; "
                              f"{spec} carries its own times. Drop --dt.")
         options["dt"] = dt
-    demos = load_data(spec, kind=kind, **options, **bag)
+    demos = load_data(spec, kind=kind, length_unit=length_unit, **options, **bag)
     if subsample > 1:
         if not isinstance(demos, Demonstrations):
             raise ValueError("--subsample works on position demonstrations only; drop it for "
@@ -319,7 +319,8 @@ def cmd_fit(args: argparse.Namespace) -> None:
 
     out = Path(args.output)
     _check_output(out, args.force)
-    demos = _load_data(args.data, args.subsample, args.kind, args.dt, **_bag_options(args))
+    demos = _load_data(args.data, args.subsample, args.kind, args.dt, args.length_unit,
+                       **_bag_options(args))
     model, _ = _fit(_fit_method(args.method, demos), demos, _components(args.k), args.seed,
                     settings=args.set, attractor=args.attractor, max_samples=args.max_samples)
     limit = getattr(model, "fit_info_", {}).get("subsampling")
@@ -371,7 +372,8 @@ def _evaluate(model: Any, demos: Any) -> dict[str, Any]:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     model = _load_model(args.model)
-    demos = _load_data(args.data, args.subsample, args.kind, args.dt, **_bag_options(args))
+    demos = _load_data(args.data, args.subsample, args.kind, args.dt, args.length_unit,
+                       **_bag_options(args))
     metrics = _evaluate(model, demos)
     if args.json:
         print(json.dumps({k: v for k, v in metrics.items()}, sort_keys=True))
@@ -388,7 +390,8 @@ def cmd_plot(args: argparse.Namespace) -> None:
     out = Path(args.output)
     check_figure_path(out, args.force)
     model = _load_model(args.model)
-    demos = (_load_data(args.data, args.subsample, args.kind, args.dt, **_bag_options(args))
+    demos = (_load_data(args.data, args.subsample, args.kind, args.dt, args.length_unit,
+                        **_bag_options(args))
              if args.data else None)
     paths = None
     if demos is not None:
@@ -672,6 +675,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="keep every N-th sample of each demo (default 1)")
         p.add_argument("--kind", default="position", choices=["position", "pose"],
                        help="for files: 'pose' reads x,y,z + qw,qx,qy,qz demonstrations")
+        p.add_argument("--unit", default=None, dest="length_unit", type=str.lower,
+                       choices=["mm", "cm", "m"],
+                       help="for files: the unit of the positions; the fit then checks the "
+                            "field's smoothness per 1 mm (default: unknown, per 1 %% of the "
+                            "demos' length; lasa: and builtin: sets carry their own)")
         p.add_argument("--topic", default=None,
                        help="ROS bags: the topic to read (PoseStamped, TransformStamped, TF, "
                             "Odometry, JointState; default: the bag's only such topic)")
@@ -855,6 +863,7 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: A
 _API_TO_FLAGS = (("overwrite=True", "--force", None),
                  ("kind='position'", "--kind position", None),
                  ("kind='pose'", "--kind pose", None),
+                 ("Drop length_unit", "Drop --unit", None),
                  ("increase max_iter", "increase max_iter (--set max_iter=N)", ("fit",)),
                  ("raise max_steps", "raise max_steps (--max-steps N)", ("simulate",)),
                  ("Pass attractor=[...] to fit (or to Demonstrations.from_arrays)",

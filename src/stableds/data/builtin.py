@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import check_option, check_positive_int
-from ..demos import Demonstrations, trim_to_attractor
+from ..demos import Demonstrations, check_length_unit, trim_to_attractor
 from ..demos import subsample as subsample_demos
 from ..exceptions import DataError
 from .loaders import load_demos
@@ -111,7 +111,7 @@ def load_lasa(name: str, *, subsample: int = 1) -> Demonstrations:
     -------
     Demonstrations
         Positions ``(T, 2)`` from ``pos.T``, velocities from ``vel.T``, times from ``t``,
-        attractor at the origin, named ``"lasa:<name>"``.
+        attractor at the origin, named ``"lasa:<name>"``, ``length_unit="mm"``.
 
     Raises
     ------
@@ -125,7 +125,8 @@ def load_lasa(name: str, *, subsample: int = 1) -> Demonstrations:
     metadata = dict(demos.metadata)
     if step > 1:
         demos = subsample_demos(demos, step)
-    return replace(demos, name=f"lasa:{canonical}", metadata={**metadata, "dataset": "LASA"})
+    return replace(demos, name=f"lasa:{canonical}", metadata={**metadata, "dataset": "LASA"},
+                   length_unit=_LENGTH_UNITS["lasa"])
 
 
 def _read_lasa(name: str) -> Demonstrations:
@@ -372,8 +373,9 @@ def load_builtin(name: str) -> Demonstrations:
     DataError
         Unknown name; the message lists the valid ones.
     """
-    return _BUILTIN[_resolve(name, builtin_names(), "built-in dataset",
-                             "stableds.data.builtin_names()")]()
+    canonical = _resolve(name, builtin_names(), "built-in dataset",
+                         "stableds.data.builtin_names()")
+    return replace(_BUILTIN[canonical](), length_unit=length_unit(f"builtin:{canonical}"))
 
 
 #: Length unit of the named datasets' positions: LASA in mm (the tablet's coordinates), the
@@ -385,7 +387,7 @@ _LENGTH_UNITS = {"lasa": "mm", "builtin:thesis3d": "cm", "builtin:pose6d": "m",
 def length_unit(name: Any) -> str | None:
     """The length unit of a named dataset's positions (``"mm"``, ``"cm"``, ``"m"``), from its
     name (``Demonstrations.name``, e.g. ``"lasa:Sshape"``); ``None`` when it is not known (files,
-    the unitless 2-D built-in sets)."""
+    the unitless 2-D built-in sets). The loaded sets carry it as ``length_unit``."""
     if not isinstance(name, str):
         return None
     scheme = name.partition(":")[0].lower()
@@ -393,7 +395,8 @@ def length_unit(name: Any) -> str | None:
 
 
 # -- one entry point ---------------------------------------------------------------------------
-def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs: Any) -> Any:
+def load_data(spec: str | os.PathLike[str], *, kind: str = "position",
+              length_unit: str | None = None, **kwargs: Any) -> Any:
     """Load demonstrations from ``"lasa:NAME"``, ``"builtin:NAME"`` or a file path.
 
     Parameters
@@ -407,23 +410,28 @@ def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs:
         How a file is read (see :func:`~stableds.data.loaders.load_demos`); LASA shapes are
         positions, and built-in sets carry their own kind (``pose6d`` and ``robottasks-*`` are
         pose sets).
+    length_unit : {"mm", "cm", "m"}, optional
+        The unit of a file's positions (see :func:`~stableds.data.loaders.load_demos`). The
+        named sets carry their own (:func:`length_unit`); for them it may only repeat it.
 
     Raises
     ------
     DataError
-        Unknown scheme or dataset name (the message names the valid choices), or any error of
-        the selected loader.
+        Unknown scheme or dataset name (the message names the valid choices), a
+        ``length_unit`` that is not a unit or contradicts a named set's, or any error of the
+        selected loader.
     FileNotFoundError
         A path that does not exist.
     """
+    unit = check_length_unit(length_unit)
     if not isinstance(spec, str):  # a path, bytes or a file object
-        return load_demos(spec, kind=kind, **kwargs)
+        return load_demos(spec, kind=kind, length_unit=unit, **kwargs)
     scheme, sep, rest = spec.partition(":")
     if sep and scheme.lower() == "lasa":
         if kind != "position":
             raise DataError(f"LASA shapes are 2-D positions; kind={kind!r} does not apply to "
                             f"{spec!r}. Pass kind='position'.")
-        return load_lasa(rest, **kwargs)
+        return _check_named_unit(load_lasa(rest, **kwargs), unit, spec)
     if sep and scheme.lower() == "builtin":
         if kwargs:
             raise TypeError(f"builtin datasets take no options; got {sorted(kwargs)}.")
@@ -431,9 +439,9 @@ def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs:
         if kind == "pose" and isinstance(demos, Demonstrations):
             raise DataError(f"{spec!r} holds positions, not poses; kind='pose' does not apply. "
                             "Pass kind='position', or use builtin:pose6d.")
-        return demos
+        return _check_named_unit(demos, unit, spec)
     try:
-        return load_demos(spec, kind=kind, **kwargs)
+        return load_demos(spec, kind=kind, length_unit=unit, **kwargs)
     except FileNotFoundError:
         # "c:\\data.csv" is a path; "foo:bar" that is not a file is a mistyped scheme.
         if sep and len(scheme) > 1 and scheme.isalpha():
@@ -442,3 +450,13 @@ def load_data(spec: str | os.PathLike[str], *, kind: str = "position", **kwargs:
                 "'builtin:NAME' or the path of a .csv, .npy, .npz or .mat file."
             ) from None
         raise
+
+
+def _check_named_unit(demos: Any, unit: str | None, spec: str) -> Any:
+    """A named set, refusing a ``length_unit`` that contradicts its own."""
+    if unit is not None and unit != demos.length_unit:
+        own = (f"is in {demos.length_unit}" if demos.length_unit is not None
+               else "has no length unit")
+        raise DataError(f"{spec} {own}; length_unit={unit!r} does not apply to it. Drop "
+                        "length_unit, which is for data files.")
+    return demos

@@ -137,7 +137,7 @@ from scipy.io import loadmat
 from scipy.io.matlab import MatReadError, mat_struct
 
 from .._validation import check_option
-from ..demos import MIN_SAMPLES, VELOCITY_METHODS, Demonstrations
+from ..demos import MIN_SAMPLES, VELOCITY_METHODS, Demonstrations, check_length_unit
 from ..exceptions import DataError
 from ..io import (
     Limits,
@@ -232,7 +232,7 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
                velocity_method: str = "forward", kind: str = "position",
                format: str | None = None, name: str | None = None, topic: str | None = None,
                child_frame: str | None = None, gap: float | str | None = "auto",
-               limits: Limits | None = None) -> Any:
+               length_unit: str | None = None, limits: Limits | None = None) -> Any:
     """Read demonstrations from a ``.csv``, ``.npy``, ``.npz`` or ``.mat`` file, or ROS bags.
 
     The accepted layouts are described in the module docstring.
@@ -271,6 +271,10 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     gap : "auto", float or None, default "auto"
         ROS bags: a pause longer than this (seconds; ``"auto"``: ``BAG_GAP_FACTOR`` median
         sample periods) starts a new demonstration; ``None`` keeps one per bag.
+    length_unit : {"mm", "cm", "m"}, optional
+        The unit of the file's positions (files do not store one; None: not known). Carried
+        by the result (``length_unit``); the learners' smoothness check then steps 1 mm along
+        the demonstrations instead of 1 % of their length.
     limits : stableds.io.Limits, optional
         Caps on the file size, array elements and ``.npz`` inflation (module docstring,
         "Limits"); default :func:`stableds.io.current_limits`.
@@ -303,6 +307,17 @@ def load_demos(source: Any, *, dt: float | None = None, attractor: Any = None,
     """
     check_option(velocity_method, "velocity_method", VELOCITY_METHODS)
     kind = check_option(kind, "kind", KINDS)
+    unit = check_length_unit(length_unit)
+    return replace(_read_demos(source, kind=kind, dt=dt, attractor=attractor,
+                               velocity_method=velocity_method, format=format, name=name,
+                               topic=topic, child_frame=child_frame, gap=gap, limits=limits),
+                   length_unit=unit)
+
+
+def _read_demos(source: Any, *, kind: str, dt: float | None, attractor: Any,
+                velocity_method: str, format: str | None, name: str | None,
+                topic: str | None, child_frame: str | None, gap: float | str | None,
+                limits: Limits | None) -> Any:
     if _is_bag_source(source, format):
         return _bag_demos(source, kind=kind, dt=dt, attractor=attractor,
                           velocity_method=velocity_method, name=name, topic=topic,

@@ -13,6 +13,7 @@ Conventions
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -21,7 +22,15 @@ from sklearn.base import BaseEstimator
 
 from .._progress import ProgressCallback, reporting
 from .._validation import as_float_array, as_points, check_is_fitted, check_option
-from ..demos import MAX_FIT_SAMPLES, Demonstrations, SampleLimit, limit_samples, thinned_indices
+from ..demos import (
+    LENGTH_UNITS,
+    MAX_FIT_SAMPLES,
+    Demonstrations,
+    SampleLimit,
+    check_length_unit,
+    limit_samples,
+    thinned_indices,
+)
 from ..exceptions import DataError, ModelFileError
 from ..math.gaussian import gaussian_log_pdf_quadratic
 from ..math.lyapunov import StabilityCertificate
@@ -196,6 +205,8 @@ class DynamicalSystem(BaseEstimator):
         with reporting(progress):
             Xs, Xd, target, demo_obj, limit = _training_data(X, y, attractor, max_samples)
             self.__dict__.pop("fit_info_", None)
+            if "length_unit_" in self._state_attributes:
+                self.length_unit_ = None if demo_obj is None else demo_obj.length_unit
             self._fit(Xs, Xd, target, demo_obj)
         self.fit_info_ = {**getattr(self, "fit_info_", {}), "subsampling": limit}
         self.n_features_in_ = int(Xs.shape[1])
@@ -524,9 +535,14 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
 #: ``temperature="auto"``: the field may turn its direction by at most this many degrees over
 #: one step along a demonstration (see :func:`scheduling_temperature`) ...
 TURN_LIMIT_DEG = 20.0
-#: ... a step of this fraction of the mean demonstration's arc length (≈ 1 mm on LASA:
-#: 0.6–1.5 mm) ...
+#: ... a step of this many metres when the demonstrations' length unit is known
+#: (:func:`turn_step`) ...
+TURN_STEP_METRES = 1e-3
+#: ... else of this fraction of the mean demonstration's arc length (0.6–1.5 mm on LASA) ...
 TURN_STEP_FRACTION = 0.01
+#: ... and at least 1/TURN_MAX_POINTS of the demonstrations' total arc length (bounds the
+#: check's cost on long recordings: 20 m of paths at 1 mm) ...
+TURN_MAX_POINTS = 20_000
 #: ... leaving out the steps within this many steps of a point where the demonstration itself
 #: turns by more than TURN_LIMIT_DEG (a corner the field must follow) or of the attractor ...
 TURN_EXEMPT_STEPS = 2
@@ -559,13 +575,16 @@ def check_temperature(value: Any) -> float | str:
 def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarray,
                            attractor: np.ndarray, demos: Demonstrations | None,
                            weights: np.ndarray, means: np.ndarray, covariances: np.ndarray,
-                           A: np.ndarray, b: np.ndarray) -> float:
+                           A: np.ndarray, b: np.ndarray, *,
+                           resolve: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+                           | None = None) -> float:
     """τ of the scheduling weights γ_k ∝ (π_k N(x | μ_k, Σ_k))^(1/τ) for a ``temperature``
     setting, chosen by the smoothness criterion itself.
 
     ``"auto"``: the first τ of :data:`TEMPERATURE_LADDER` (1, 1.5, 2.25, ...) at which the
     fitted field f(x) = Σ_k γ_k(x)(A_k x + b_k), followed along every demonstration in steps of
-    ``TURN_STEP_FRACTION`` of the mean arc length, turns its direction by at most
+    :func:`turn_step` (1 mm when ``demos.length_unit`` is known, else 1 % of the mean arc
+    length), turns its direction by at most
     ``TURN_LIMIT_DEG`` over every step (:func:`field_turn_excess`: the steps near the
     attractor and at the demonstrations' own corners left out), among the τ that keep the
     mean training velocity error within ``TEMPERATURE_ERROR_BUDGET`` of τ = 1's. A model that passes
@@ -587,11 +606,15 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
         The scheduling mixture.
     A, b : ndarray (K, d, d), (K, d)
         The fitted linear systems.
+    resolve : callable, optional
+        γ (N, K) → (A, b): the systems for a τ > 1, solved again from its tempered weights on
+        the training points X (GMR's re-fit, :func:`stableds.ds.gmr.tempered_systems`); the
+        check and the error budget then judge the field with those. None: A, b for every τ.
 
     Returns
     -------
     float
-        τ ≥ 1.
+        τ ≥ 1 (with ``resolve``, the caller solves its systems for this τ again).
 
     Raises
     ------
@@ -605,12 +628,15 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     paths = [p for p in paths if _arc_length(p) > 0]
     if not paths:
         return 1.0
-    step = TURN_STEP_FRACTION * float(np.mean([_arc_length(p) for p in paths]))
+    step = turn_step(paths, demos.length_unit)
     paths = [resample_by_arc_length(p, step) for p in paths]
     keep = checked_steps(paths, attractor)
     best, budget = (np.inf, 1.0), np.inf
     for tau in TEMPERATURE_LADDER:
         cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
+        if resolve is not None and tau > 1.0:
+            cache = mixture_cache(weights, means, covariances,
+                                  *resolve(mixture_gamma(X, cache)), temperature=tau)
         error = float(np.mean(np.linalg.norm(mixture_velocity(X, cache) - X_dot, axis=1)))
         if tau == 1.0:
             budget = (1.0 + TEMPERATURE_ERROR_BUDGET) * error
@@ -623,6 +649,39 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
         if n_over < best[0]:
             best = (n_over, tau)
     return best[1]
+
+
+def turn_step(paths: list[np.ndarray], length_unit: str | None) -> float:
+    """The arc-length step of the smoothness check along demonstrated paths.
+
+    The rule: 1 mm (:data:`TURN_STEP_METRES`, in the paths' ``length_unit``) when the unit is
+    known; else :data:`TURN_STEP_FRACTION` (1 %) of the mean path's arc length, which is
+    0.6–1.5 mm on the LASA shapes (60–150 mm long) but means nothing physical. Either way at
+    least the total arc length / :data:`TURN_MAX_POINTS`, so that the check's cost stays
+    bounded on long recordings.
+
+    Parameters
+    ----------
+    paths : list of ndarray (n_i, d)
+        The demonstrated positions, at least one of positive length.
+    length_unit : {"mm", "cm", "m"} or None
+        Their unit (:attr:`stableds.demos.Demonstrations.length_unit`).
+
+    Returns
+    -------
+    float
+        The step, in the paths' units.
+
+    Raises
+    ------
+    DataError
+        ``length_unit`` is not a known unit.
+    """
+    unit = check_length_unit(length_unit)
+    lengths = [_arc_length(np.asarray(p, dtype=float)) for p in paths]
+    step = (TURN_STEP_FRACTION * float(np.mean(lengths)) if unit is None
+            else TURN_STEP_METRES / LENGTH_UNITS[unit])
+    return max(step, float(np.sum(lengths)) / TURN_MAX_POINTS)
 
 
 def turn_angles(V: np.ndarray) -> np.ndarray:
@@ -1052,14 +1111,18 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     b_ : ndarray (K, d)
     attractor_ : ndarray (d,)
     temperature_ : float          τ ≥ 1 of the scheduling weights (files without it: 1)
+    length_unit_ : str or None    the unit of the demonstrations' positions the model was
+        fitted to ("mm", "cm", "m"; None: not known, arrays, or files without it), which set
+        the step of the ``temperature="auto"`` check (:func:`turn_step`)
     off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
         SEDS and LPV-DS only: the off-data field (:class:`OffDataField`) the velocities blend
         into away from the demonstrations (M = 0: none, ``off_data="mixture"``).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
-        "weights_", "means_", "covariances_", "A_", "b_", "attractor_", "temperature_")
-    _legacy_state: ClassVar[dict[str, Any]] = {"temperature_": 1.0}
+        "weights_", "means_", "covariances_", "A_", "b_", "attractor_", "temperature_",
+        "length_unit_")
+    _legacy_state: ClassVar[dict[str, Any]] = {"temperature_": 1.0, "length_unit_": None}
     _legacy_params: ClassVar[dict[str, Any]] = {"temperature": 1.0}
     #: The learned fields of the ``off_data`` setting (:class:`OffDataField`); the certified
     #: mixtures (SEDS, LPV-DS) add them to ``_state_attributes``, and files written before
@@ -1109,6 +1172,11 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             raise ModelFileError(f"{type(self).__name__} field 'temperature_' must be a finite "
                                  f"number ≥ 1; got {tau!r}. The file was edited or is "
                                  "corrupted.")
+        unit = self.length_unit_
+        if unit is not None and not (isinstance(unit, str) and unit in LENGTH_UNITS):
+            raise ModelFileError(f"{type(self).__name__} field 'length_unit_' must be null or one "
+                                 f"of {', '.join(LENGTH_UNITS)}; got {unit!r}. The file was "
+                                 "edited or is corrupted.")
         if "off_data_points_" in self._state_attributes:
             self._check_off_data_state(d)
 

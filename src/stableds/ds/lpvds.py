@@ -116,9 +116,10 @@ class LPVDS(LinearMixtureDS):
         step function along the demonstrations, and the field then turns by the angle between
         two linear systems within a fraction of a millimetre. ``"auto"`` (the default): step
         2 is solved with the posterior (τ = 1), then τ is the first of 1, 1.5, 2.25, ... at
-        which the fitted field turns by at most 20° over every step of 1 % of the mean
-        demonstration's length along the demonstrations (their own corners exempt), among the
-        τ that raise the mean training velocity error by at most 5 %
+        which the fitted field turns by at most 20° over every 1 mm step along the
+        demonstrations (in their ``length_unit``; 1 % of the mean demonstration's length when
+        it is not known, :func:`~stableds.ds.base.turn_step`; their own corners exempt), among
+        the τ that raise the mean training velocity error by at most 5 %
         (:func:`~stableds.ds.base.scheduling_temperature`): a model that passes keeps τ = 1.
         A number: step 2 is solved with those weights; 1 is the posterior itself, as in models
         saved before this setting (``benchmarks/README.md``, "Field smoothness"). Any τ keeps

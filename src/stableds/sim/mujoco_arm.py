@@ -232,4 +232,4 @@ def to_panda_workspace(demos: Demonstrations, *, centre: Any = THESIS3D_CENTRE,
     return Demonstrations.from_arrays(
         [c + scale * p for p in demos.positions], [scale * v for v in demos.velocities],
         list(demos.times), attractor=c + scale * demos.attractor,
-        name=f"{demos.name} in the Panda workspace")
+        name=f"{demos.name} in the Panda workspace", length_unit="m")
