@@ -93,9 +93,9 @@ class Demonstrations:
     length_unit : {"mm", "cm", "m"} or None
         The unit of the positions, when known (:data:`LENGTH_UNITS`): the named sets carry
         theirs (LASA mm, ``builtin:thesis3d`` cm, ``builtin:pose6d`` and the RoboTasks
-        recordings m), files get it from ``length_unit=`` of the loaders. Kept by every function here, by :meth:`subset` and by slicing; the
-        learners' smoothness check steps 1 mm along the demonstrations when it is known
-        (:func:`stableds.ds.base.turn_step`).
+        recordings m), files get it from ``length_unit=`` of the loaders. Kept by every
+        function here and by :meth:`subset`; the learners' smoothness check steps 1 mm along
+        the demonstrations when it is known (:func:`stableds.ds.base.turn_step`).
     """
 
     positions: tuple[np.ndarray, ...]
