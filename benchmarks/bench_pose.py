@@ -1,7 +1,8 @@
 """Real-time figures of the pose DS (position + orientation) and its coupling.
 
 Run:  python benchmarks/bench_pose.py [--quick] [--coupling-only] [--data SPEC ...]
-                                      [--figures DIR] [--powers P ...]
+                                      [--figures DIR] [--powers P ...] [--part-settings]
+                                      [--tube-widths W ...]
 
 The real-time figures are measured on the first dataset (default builtin:pose6d); the
 coupling section runs on every dataset (default builtin:pose6d and the two RoboTasks
@@ -9,6 +10,11 @@ recordings, builtin:robottasks-pouring and builtin:robottasks-openbox) and write
 per dataset, position and orientation error against time under ``coupling="time"`` and
 ``"none"``, to DIR (default benchmarks/pose). ``--powers`` also measures the calibration
 weight's exponent p (``stableds.ds.pose.CLOCK_WEIGHT_POWER``) from the demo starts.
+``--part-settings`` refits each dataset with the orientation part's and then the position
+part's LPV-DS under off_data ∈ {"contract", "mixture"} × temperature ∈ {"auto", 1} (the other
+part at the defaults) and prints gap and accuracy for ``coupling="time"`` and ``"none"``;
+``--tube-widths`` refits the orientation part (temperature 1) with the off-data tube's
+relative width ``stableds.ds.base.OFF_DATA_WIDTH`` set to each W (also the far-start gaps).
 
 Prints
 * fit time of PoseDS (default learners, or small fixed-K learners with --quick);
@@ -41,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from stableds.data import length_unit, load_data
+from stableds.ds import base as ds_base
 from stableds.ds import pose as pose_module
 from stableds.ds.lpvds import LPVDS
 from stableds.ds.pose import COUPLINGS, PoseDS
@@ -154,6 +161,52 @@ def power_section(model: PoseDS, demos, powers: list[float]) -> None:
         pose_module.CLOCK_WEIGHT_POWER = default
 
 
+def _accuracy_line(model: PoseDS, demos, far: bool = False) -> str:
+    """Gap, ω RMSE and orientation error at matched times for "time" and "none"."""
+    out = []
+    others = random_starts(model, 20) if far else None
+    for name in ("time", "none"):
+        m = coupling_variants(model)[name]
+        res, _, gaps = arrival_gaps(m, demos.starts, demos.dt)
+        rmse, ang_err, _ = path_accuracy(m, demos, res)
+        text = (f"{name}: gap {gaps.max():.3f}, ω RMSE {rmse:.4f}, orientation error "
+                f"{np.degrees(ang_err.mean()):.2f} deg")
+        if far:
+            text += f", far starts gap max {arrival_gaps(m, others, demos.dt)[2].max():.3f}"
+        out.append(text)
+    return "; ".join(out)
+
+
+def part_settings_section(demos) -> None:
+    """Which part's off-data field / temperature moves the orientation accuracy."""
+    for part in ("orientation", "position"):
+        for off_data in ("contract", "mixture"):
+            for tau in ("auto", 1.0):
+                learner = LPVDS(constraint="qlf" if part == "orientation" else "pqlf",
+                                off_data=off_data, temperature=tau)
+                model = PoseDS(**{f"{part}_learner": learner}).fit(demos)
+                taus = (model.position_.temperature_,
+                        model.orientation_.learner_.temperature_)
+                print(f"{part} part off_data={off_data} temperature={tau} (learned τ "
+                      f"position {taus[0]:.3g}, orientation {taus[1]:.3g}): "
+                      f"{_accuracy_line(model, demos)}")
+
+
+def tube_width_section(demos, widths: list[float]) -> None:
+    """The orientation part's off-data tube width (``stableds.ds.base.OFF_DATA_WIDTH``)."""
+    default = ds_base.OFF_DATA_WIDTH
+    try:
+        for width in widths:
+            ds_base.OFF_DATA_WIDTH = width  # read by the fit (support_widths)
+            model = PoseDS(orientation_learner=LPVDS(constraint="qlf", temperature=1.0))
+            model.fit(demos)
+            print(f"orientation tube width {width:g} "
+                  f"({len(model.orientation_.learner_.off_data_points_)} support points): "
+                  f"{_accuracy_line(model, demos, far=True)}")
+    finally:
+        ds_base.OFF_DATA_WIDTH = default
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fixed K=3 learners (fast fit)")
@@ -163,6 +216,10 @@ def main() -> None:
                         help="pose datasets (default: %(default)s)")
     parser.add_argument("--powers", nargs="*", type=float, default=[], metavar="P",
                         help="also measure the calibration weight with these exponents")
+    parser.add_argument("--part-settings", action="store_true",
+                        help="also refit with each part's off_data / temperature varied")
+    parser.add_argument("--tube-widths", nargs="*", type=float, default=[], metavar="W",
+                        help="also refit the orientation part with these off-data widths")
     parser.add_argument("--figures", default=str(Path(__file__).parent / "pose"),
                         metavar="DIR", help="folder of the coupling figures ('' for none)")
     args = parser.parse_args()
@@ -177,6 +234,10 @@ def main() -> None:
         coupling_section(model, demos, figure, length_unit(spec))
         if args.powers:
             power_section(model, demos, args.powers)
+        if args.part_settings:
+            part_settings_section(demos)
+        if args.tube_widths:
+            tube_width_section(demos, args.tube_widths)
 
 
 def fit(demos, quick: bool) -> PoseDS:

@@ -14,6 +14,7 @@ from stableds import io
 from stableds.data.pose import POSE_ATTRACTOR, load_pose_demos, make_pose_dataset
 from stableds.demos import Demonstrations
 from stableds.ds.gmr import GMRDS
+from stableds.ds.learners import make_learner
 from stableds.ds.lpvds import LPVDS
 from stableds.ds.pose import SYNC_BOUNDS, PoseCertificate, PoseDS, synchronization_factor
 from stableds.ds.quaternion import QuaternionDS
@@ -258,6 +259,21 @@ def test_quaternion_ds_is_sign_and_scale_invariant(qds, demos):
     assert np.allclose(qds.predict(-Q), w) and np.allclose(qds.predict(3.0 * Q), w)
     assert np.allclose(qds.predict(Q[5]), w[5]) and qds.predict(Q[5]).shape == (3,)
     assert np.allclose(qds.predict(qds.attractor_), 0.0, atol=1e-12)
+
+
+def test_default_tangent_learner_keeps_the_posterior_weights(demos):
+    # the default orientation part schedules with the posterior itself (τ = 1), not the
+    # position fields' turn-checked temperature; an explicit learner keeps its own settings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        default = QuaternionDS(learner=None)
+        default.fit(demos)
+    learner = default.learner_
+    assert learner.get_params()["temperature"] == 1.0 and learner.temperature_ == 1.0
+    assert learner.get_params()["off_data"] == "contract" and learner.off_data_field_ is not None
+    assert default.get_params()["learner"] is None  # the file keeps the default, not a copy
+    explicit = make_learner("lpvds-qlf", "learner", "lpvds-qlf")
+    assert explicit.get_params()["temperature"] == "auto"
 
 
 def test_quaternion_ds_input_errors(qds):

@@ -35,6 +35,7 @@ from stableds.sim import (
     track_joint_trajectory,
 )
 from stableds.sim.arms import THESIS_DH, THESIS_TOOL_A
+from stableds.sim.simulate import onset_weight
 
 RTB_REASON = 'needs the robot extra (roboticstoolbox-python): pip install "stableds[robot]"'
 
@@ -343,13 +344,15 @@ def test_arm_takes_the_rollout_perturbations(arm3, thesis_model):
     calm = simulate_arm(model, arm3, start, t_max=0.6)
     held = simulate_arm(model, arm3, start, t_max=0.6,
                         perturbations=[Hold(start=0.2, duration=0.3)])
-    win = (held.times > 0.25) & (held.times < 0.5)
+    # complete from the end of the 50 ms onset to the start of the 50 ms release
+    win = (held.times >= 0.25) & (held.times <= 0.45)
     assert np.abs(held.qd_desired[win]).max() < 1e-9 < np.abs(calm.qd_desired[win]).max()
     np.testing.assert_array_equal(held.q[held.times < 0.2], calm.q[calm.times < 0.2])
     sped = simulate_arm(model, arm3, start, t_max=0.6,
                         perturbations=Force(start=0.1, duration=0.2, velocity=[0.0, 0.0, 30.0]))
     assert sped.perturbations[0].velocity[2] == 30.0
-    assert sped.ee_desired[sped.times < 0.35, 2].max() > calm.ee_desired[calm.times < 0.35, 2].max()
+    k = int(np.searchsorted(sped.times, 0.3))  # the window's end: 30 cm/s for ~0.15 s
+    assert sped.ee_desired[k, 2] > calm.ee_desired[k, 2] + 2.0
     with pytest.raises(TypeError, match="an arm run takes the rollout perturbations"):
         simulate_arm(model, arm3, start, perturbations=[object()])
     with pytest.raises(DataError, match=r"perturbations\[0\] \(Force\) .* shape \(3,\)"):
@@ -600,6 +603,51 @@ def test_arm_push_jumps_the_end_effector_and_the_run_recovers(arm3, thesis_model
         np.testing.assert_allclose(run.qd[k], run.qd[k - 1], atol=0.05)  # velocities kept
 
 
+def test_onset_weight_is_a_minimum_jerk_step_inside_the_window():
+    start, end = np.array([1.0, 2.0]), np.array([2.0, 2.1])  # 1 s window, 0.1 s window
+    w = lambda t: onset_weight(t, start, end)  # noqa: E731
+    np.testing.assert_allclose(w(1.0), [0.0, 0.0])
+    np.testing.assert_allclose(w(1.025), [0.5, 0.0], atol=1e-12)  # half-way through the ramp
+    np.testing.assert_allclose(w(1.05), [1.0, 0.0])
+    np.testing.assert_allclose(w(1.5), [1.0, 0.0])
+    np.testing.assert_allclose(w(1.975), [0.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(w(2.0), [0.0, 0.0])
+    np.testing.assert_allclose(w(2.05), [0.0, 1.0])  # short window: ramps of 0.025 s
+    np.testing.assert_allclose(w(2.0125), [0.0, 0.5], atol=1e-12)
+    # zero slope and curvature at both ends of a ramp: velocity and acceleration continuous
+    h = 1e-5
+    for t0 in (1.0, 1.05, 1.95, 2.0):
+        d1 = (w(t0 + h)[0] - w(t0 - h)[0]) / (2 * h)
+        d2 = (w(t0 + h)[0] - 2 * w(t0)[0] + w(t0 - h)[0]) / h**2
+        assert abs(d1) < 1e-4 and abs(d2) < 5.0  # the ramp's largest w'' is 5.77/T² = 2309
+    assert np.all(np.diff([w(t)[0] for t in np.linspace(1.0, 1.05, 50)]) >= 0)
+
+
+@pytest.mark.parametrize("perturbation", [Hold(start=0.3, duration=0.3),
+                                          Force(start=0.3, duration=0.3,
+                                                velocity=[0.0, 0.0, 10.0])],
+                         ids=["hold", "force"])
+def test_jerk_stays_bounded_across_a_window_on_the_thesis_arm(arm3, thesis_model,
+                                                              perturbation):
+    """A window's onset and release are ramped: the run's peak jerk is the unperturbed one
+    (the start, where the DS asks for its velocity from rest), not the 1e5 m/s³ of a desired
+    velocity that steps in one control period."""
+    model, demos = thesis_model
+    start = demos.starts[0]
+    kw = {"dt": 1e-3, "t_max": 0.8}
+    calm = simulate_arm(model, arm3, start, **kw)
+    run = simulate_arm(model, arm3, start, perturbations=[perturbation], **kw)
+    edges = (run.times[3:] > 0.29) & (run.times[3:] < 0.62)  # jerk entries around the window
+    assert run.jerk[edges].max() <= 1.5 * calm.peak_jerk
+    assert run.peak_jerk <= 1.5 * calm.peak_jerk
+    # the window still acts: the held arm stands behind, the forced one above the calm run
+    k = int(np.searchsorted(run.times, 0.55))
+    if isinstance(perturbation, Hold):
+        assert np.linalg.norm(run.qd_desired[k]) < 1e-9 < np.linalg.norm(calm.qd_desired[k])
+    else:
+        assert run.ee_desired[k, 2] > calm.ee_desired[k, 2] + 1.0
+
+
 def test_arm_hold_and_moving_target(arm3, thesis_model):
     model, demos = thesis_model
     start = demos.starts[0]
@@ -607,7 +655,7 @@ def test_arm_hold_and_moving_target(arm3, thesis_model):
     held = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0,
                         perturbations=[Hold(start=1.0, duration=1.0)])
     assert held.converged and held.duration == pytest.approx(calm.duration + 1.0, abs=0.3)
-    window = (held.times > 1.2) & (held.times < 2.0)
+    window = (held.times > 1.2) & (held.times < 1.95)  # before the 50 ms release
     assert np.linalg.norm(held.qd[window], axis=1).max() < 0.05  # the arm stands still
     offset = np.array([5.0, 0.0, 3.0])
     moved = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0,
@@ -719,20 +767,21 @@ def test_start_configuration_is_seeded_with_the_target(panda, arm3):
 
 
 def test_panda_torque_is_saturated_at_the_motor_limits(panda, pose_model, arm3, thesis_model):
-    """The step at which a hold starts asks −q̇_d/dt of the joints: joint 5 needs 21 N·m,
-    above the Panda's 12 N·m; the enforced run sends exactly the clipped torque there."""
+    """A 0.5 m/s upward Force switched on over its 25 ms onset asks joint 2 for about
+    136 N·m, above the Panda's 87 N·m; the enforced run sends exactly the clipped torque."""
     model, demos = pose_model
     start = np.concatenate([demos.positions[0][0], demos.quaternions[0][0]])
-    kw = {"dt": 1e-3, "t_max": 0.55, "perturbations": [Hold(0.5, 0.1)]}
+    kw = {"dt": 1e-3, "t_max": 0.55,
+          "perturbations": [Force(0.5, 0.1, [0.0, 0.0, 0.5, 0.0, 0.0, 0.0])]}
     free = simulate_arm(model, panda, start, torque_limits="ignore", **kw)
     limited = simulate_arm(model, panda, start, **kw)
     limit = np.array(panda.torque_limits)
     assert limited.settings["torque_limits"] == "enforce"
     assert free.saturated is None and free.saturated_steps == 0
-    assert np.abs(free.tau[:, 4]).max() > 12.0 + 5.0
+    assert np.abs(free.tau[:, 1]).max() > 87.0 + 20.0
     assert np.all(np.abs(limited.tau) <= limit + 1e-12)
     k = int(np.argmax(limited.saturated))
-    assert limited.saturated_steps >= 1 and limited.times[k] == pytest.approx(0.5)
+    assert limited.saturated_steps >= 1 and 0.5 <= limited.times[k] < 0.525  # in the onset
     np.testing.assert_allclose(limited.q[: k + 1], free.q[: k + 1], atol=1e-12)
     np.testing.assert_allclose(limited.tau[k], np.clip(free.tau[k], -limit, limit), atol=1e-9)
     assert limited.peak_torque <= 87.0

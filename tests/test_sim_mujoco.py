@@ -75,8 +75,9 @@ def test_pose_ds_drives_the_mujoco_panda_through_push_and_hold(pose_model):
                                                       Hold(2.0, 0.5)])
     assert run.converged and run.settings["reference"] == "measured"
     assert run.final_distance < 1e-3 and run.orientation_error[-1] < 0.01
-    # on hold the desired end-effector twist is zero (only the null-space posture term moves)
-    for k in np.flatnonzero((run.times > 2.0) & (run.times < 2.5))[::25]:
+    # on hold (after its 50 ms onset, before its release) the desired end-effector twist is
+    # zero (only the null-space posture term moves)
+    for k in np.flatnonzero((run.times >= 2.05) & (run.times <= 2.45))[::25]:
         twist = arm.jacobian(run.q_desired[k]) @ run.qd_desired[k]
         assert np.abs(twist).max() < 1e-9
     assert np.abs(run.qd_desired[(run.times > 2.0) & (run.times < 2.5)]).max() > 0
@@ -180,7 +181,9 @@ def test_pushed_pose_run_through_a_near_singularity_converges(small_pose_fit):
     # was written with (no off-data blend, untempered weights).
     model, demos = small_pose_fit(off_data="mixture", temperature=1.0, coupling="arrival")
     start = np.concatenate([demos.positions[1][0], demos.quaternions[1][0]])
-    perts = [Wrench(1.0, 0.2, [0.0, 30.0, 0.0]), Hold(2.0, 0.5)]
+    # 0.25 s with its 50 ms onset and release ramps: the impulse of the README's 0.2 s step
+    # push (30 N × 0.2 s), which the ramps would otherwise soften below the flip
+    perts = [Wrench(1.0, 0.25, [0.0, 30.0, 0.0]), Hold(2.0, 0.5)]
     arm = MuJoCoPandaArm()
     run = simulate_arm(model, arm, start, dt=2e-3, t_max=12.0, perturbations=perts)
     assert run.converged and run.max_limit_violation < 0.02

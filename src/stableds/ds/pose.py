@@ -204,8 +204,10 @@ class PoseDS(_PoseDataDS):
     ----------
     position_learner : str, DynamicalSystem or dict, default "lpvds-pqlf"
         Certified position model (method name, unfitted model or ``{"class", "params"}``).
-    orientation_learner : str, DynamicalSystem or dict, default "lpvds-qlf"
-        Tangent-space learner of the :class:`QuaternionDS`.
+    orientation_learner : str, DynamicalSystem or dict, optional
+        Tangent-space learner of the :class:`QuaternionDS`; ``None`` (default): its default,
+        LPV-DS QLF with the posterior's own scheduling weights
+        (:data:`~stableds.ds.quaternion.DEFAULT_TANGENT_SETTINGS`).
     position_tol : float, default 1e-3
         Position tolerance (data units, e.g. m) used by :meth:`state_space`.
     angle_tol : float, default 1e-2

@@ -48,12 +48,23 @@ from .base import DynamicalSystem, model_class, state_array
 from .learners import fit_certified, learner_spec, make_learner, point_function
 from .spaces import QuaternionSpace
 
-__all__ = ["QuaternionDS", "DEFAULT_ORIENTATION_LEARNER"]
+__all__ = ["QuaternionDS", "DEFAULT_ORIENTATION_LEARNER", "DEFAULT_TANGENT_SETTINGS"]
 
 #: Method name (see :data:`stableds.ds.learners.METHODS`) of the default tangent-space
 #: learner: the QLF keeps ‖u‖ decreasing, hence convergence from every orientation off the cut
 #: locus.
 DEFAULT_ORIENTATION_LEARNER = "lpvds-qlf"
+#: Settings the default tangent-space learner (``learner=None``) is built with, on top of the
+#: method's: the mixture's own posterior as scheduling weights (``temperature=1``), not the
+#: turn-checked temperature of position fields. That rule smooths the field's direction per
+#: 1 % of the demonstrations' length within a 5 % budget on the mean training velocity
+#: error; in the tangent chart that budget does not protect the reproduced orientation path
+#: (RoboTasks pouring / openbox: τ = 3.38 costs +2 % angular-velocity RMSE but the orientation
+#: error at matched times goes from 8.8° / 8.9° to 14.6° / 13.1°, ``benchmarks/README.md``,
+#: "Coupled pose"), and the issue's smoothness limit (20° per 1 mm) is one on end-effector
+#: paths. The off-data field (``off_data="contract"``) is kept: it is what brings far
+#: starts to the target in time (the coupled arrival gaps from far starts).
+DEFAULT_TANGENT_SETTINGS: dict[str, Any] = {"temperature": 1.0}
 _ZERO_NORM = 1e-12
 #: A stored target quaternion may differ from unit norm by this much (fit normalizes it).
 QUATERNION_NORM_TOL = 1e-6
@@ -234,10 +245,12 @@ class QuaternionDS(_PoseDataDS):
 
     Parameters
     ----------
-    learner : str, DynamicalSystem or dict, default "lpvds-qlf"
+    learner : str, DynamicalSystem or dict, optional
         The certified Euclidean learner of ``u̇ = g(u)``: a method name of
         :data:`stableds.ds.learners.METHODS` (``"lpvds-qlf"``, ``"lpvds-pqlf"``, ``"seds"``,
-        ...), an unfitted model (copied, never modified) or ``{"class", "params"}``.
+        ...), an unfitted model (copied, never modified) or ``{"class", "params"}``, used with
+        its own settings. ``None`` (default): ``"lpvds-qlf"`` with
+        :data:`DEFAULT_TANGENT_SETTINGS` (the posterior's own scheduling weights, τ = 1).
 
     Attributes
     ----------
@@ -274,6 +287,8 @@ class QuaternionDS(_PoseDataDS):
     def _fit_tangent(self, target: np.ndarray, data: Any) -> None:
         """Fit the learner on the tangent-space data (u, u̇) with attractor u = 0."""
         learner = make_learner(self.learner, "learner", DEFAULT_ORIENTATION_LEARNER)
+        if self.learner is None:
+            learner.set_params(**DEFAULT_TANGENT_SETTINGS)
         fit_certified(learner, data, np.zeros(3), "learner")
         self._set_parts(target, learner=learner)
 

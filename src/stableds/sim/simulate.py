@@ -49,6 +49,20 @@ with the same meaning, applied to the end effector (a position, or a pose with t
   shifted with it, f(x − δ(t)), exactly as in :func:`~stableds.rollout.rollout`;
 * :class:`~stableds.rollout.Wrench` — a physical push: an external force (and moment) on the
   end effector, F_ext above (arms only).
+
+Onset and release of the windows. A Force, Hold or Wrench switched on and off in one control
+step steps the desired velocity (or the applied force), and the controller, which tracks
+q̇_d with q̈_d its backward difference, passes the step on: peak jerks of 1e5 m/s³ at the
+window's edges against ~6e2 in the unperturbed run. On an arm each window's effect is therefore
+weighted by w(t) (:func:`onset_weight`): the minimum-jerk step 10r³ − 15r⁴ + 6r⁵ (Flash &
+Hogan, "The coordination of arm movements: an experimentally confirmed mathematical model",
+J. Neuroscience 1985; zero velocity and acceleration at both ends) over the first and the last
+:data:`ONSET_TIME` = 50 ms of the window (a quarter of it for windows shorter than 0.2 s), 1
+in between, 0 outside: a Force adds w·velocity, a Hold scales the desired velocity by
+1 − w, a Wrench applies w·F. The desired velocity and acceleration stay continuous, so the
+jerk is bounded by the ramp's, and the effect stays inside its window (a Hold is complete
+from start + 50 ms to end − 50 ms; a Wrench's impulse is F·(duration − ramp)). A Push stays a
+jump (the spatial perturbation itself) and a MovingTarget keeps its own linear profile.
 """
 
 from __future__ import annotations
@@ -93,7 +107,8 @@ from .controller import (
 )
 
 __all__ = ["ArmRun", "JointTrackingRun", "simulate_arm", "simulate_many",
-           "track_joint_trajectory", "check_arm_perturbations", "REFERENCES", "INTEGRATORS"]
+           "track_joint_trajectory", "check_arm_perturbations", "onset_weight", "REFERENCES",
+           "INTEGRATORS", "ONSET_TIME"]
 
 REFERENCES = ("measured", "desired")
 INTEGRATORS = ("semi-implicit", "rk4")
@@ -101,6 +116,34 @@ JOINT_LIMITS = ("enforce", "ignore")
 TORQUE_LIMITS = ("enforce", "ignore")
 #: Joint speeds above this (rad/s) are taken as a numerically diverged simulation.
 DIVERGED_SPEED = 1e4
+#: Onset and release time (s) of a Force, Hold or Wrench window on an arm (module docstring);
+#: windows shorter than 4 × this ramp over a quarter of their length.
+ONSET_TIME = 0.05
+
+
+def onset_weight(t: float, start: Any, end: Any, *, ramp: float = ONSET_TIME) -> np.ndarray:
+    """The weight w(t) of perturbation windows [start, end) at time t: the minimum-jerk step
+    10r³ − 15r⁴ + 6r⁵ of r = (time into the window) / T at the start and of (time left) / T at
+    the end, T = min(ramp, (end − start)/4); 1 in between, 0 outside (module docstring).
+
+    Parameters
+    ----------
+    t : float
+        Time (s).
+    start, end : array-like (m,)
+        The windows' bounds (s), end > start.
+    ramp : float
+        Onset and release time (s), > 0.
+
+    Returns
+    -------
+    ndarray (m,)
+        w ∈ [0, 1], continuous in t with continuous first and second derivatives.
+    """
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    T = np.minimum(ramp, 0.25 * (end - start))
+    r = np.clip(np.minimum(t - start, end - t) / T, 0.0, 1.0)
+    return r * r * r * (10.0 - 15.0 * r + 6.0 * r * r)
 
 
 @dataclass(frozen=True, eq=False)
@@ -652,11 +695,11 @@ class _ClosedLoop:
                 f"the model returned velocities of shape {v.shape}; expected "
                 f"({6 if self.pose else 3},) for a {'pose' if self.pose else 'position'} DS.")
         task = v.copy()
-        extra = self.schedule.force(t)
-        if extra is not None:
-            task = task + extra
-        if self.schedule.held(t):
-            task = np.zeros_like(task)
+        sched = self.schedule
+        if len(sched.f_start):
+            task = task + onset_weight(t, sched.f_start, sched.f_end) @ sched.f_vel
+        if len(sched.h_start):
+            task = task * (1.0 - float(onset_weight(t, sched.h_start, sched.h_end).max()))
         task[:3] *= self.unit
         J = self.arm.jacobian(q_d)[self.rows]
         qd_d = desired_joint_velocity(J, task, self.cfg.gains, q_d, self.posture,
@@ -722,7 +765,8 @@ class _ClosedLoop:
             for push in self.wrenches:
                 if push.active(t):
                     J = arm.jacobian(q)[: push.force.shape[0]]
-                    tau_total = tau_total + J.T @ push.force
+                    weight = float(onset_weight(t, push.start, push.end))
+                    tau_total = tau_total + J.T @ (weight * push.force)
             cached = (M, h) if cfg.payload == 0.0 else None
             q_next, qd_next = self.plant.step(q, qd, tau_total, cached)
             if _diverged(q_next, qd_next):
