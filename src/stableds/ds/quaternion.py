@@ -59,11 +59,13 @@ DEFAULT_ORIENTATION_LEARNER = "lpvds-qlf"
 #: turn-checked temperature of position fields. That rule smooths the field's direction per
 #: 1 % of the demonstrations' length within a 5 % budget on the mean training velocity
 #: error; in the tangent chart that budget does not protect the reproduced orientation path
-#: (RoboTasks pouring / openbox: τ = 3.38 costs +2 % angular-velocity RMSE but the orientation
-#: error at matched times goes from 8.8° / 8.9° to 14.6° / 13.1°, ``benchmarks/README.md``,
-#: "Coupled pose"), and the issue's smoothness limit (20° per 1 mm) is one on end-effector
-#: paths. The off-data field (``off_data="contract"``) is kept: it is what brings far
-#: starts to the target in time (the coupled arrival gaps from far starts).
+#: (an orientation field is a loose fit of demonstrations whose orientation follows the task's
+#: phase, so its reproductions leave the data and their path depends on the field off it,
+#: which the training error does not see: on the RoboTasks recordings the tempered field
+#: loses several degrees of orientation error along the path for a few % of training error,
+#: ``benchmarks/README.md``, "Coupled pose"); and that limit (20° per step) is one on
+#: end-effector paths. The off-data field (``off_data="contract"``) is kept: it is what brings
+#: far starts to the target in time (the coupled arrival gaps from far starts).
 DEFAULT_TANGENT_SETTINGS: dict[str, Any] = {"temperature": 1.0}
 _ZERO_NORM = 1e-12
 #: A stored target quaternion may differ from unit norm by this much (fit normalizes it).

@@ -52,8 +52,9 @@ with the same meaning, applied to the end effector (a position, or a pose with t
 
 Onset and release of the windows. A Force, Hold or Wrench switched on and off in one control
 step steps the desired velocity (or the applied force), and the controller, which tracks
-q̇_d with q̈_d its backward difference, passes the step on: peak jerks of 1e5 m/s³ at the
-window's edges against ~6e2 in the unperturbed run. On an arm each window's effect is therefore
+q̇_d with q̈_d its backward difference, passes the step on: the end effector's jerk at the
+window's edges grows as 1/dt² (figures in ``benchmarks/README.md``, "Measured loop and the
+``--perturb`` kinds"). On an arm each window's effect is therefore
 weighted by w(t) (:func:`onset_weight`): the minimum-jerk step 10r³ − 15r⁴ + 6r⁵ (Flash &
 Hogan, "The coordination of arm movements: an experimentally confirmed mathematical model",
 J. Neuroscience 1985; zero velocity and acceleration at both ends) over the first and the last
@@ -140,10 +141,13 @@ def onset_weight(t: float, start: Any, end: Any, *, ramp: float = ONSET_TIME) ->
     ndarray (m,)
         w ∈ [0, 1], continuous in t with continuous first and second derivatives.
     """
-    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
-    T = np.minimum(ramp, 0.25 * (end - start))
-    r = np.clip(np.minimum(t - start, end - t) / T, 0.0, 1.0)
-    return r * r * r * (10.0 - 15.0 * r + 6.0 * r * r)
+    out = []
+    # float arithmetic per window: a handful of windows per run, evaluated at every control
+    # step while one is on (numpy's per-call overhead would dominate)
+    for s, e in zip(np.atleast_1d(start).tolist(), np.atleast_1d(end).tolist(), strict=True):
+        r = min(max(min(t - s, e - t) / min(ramp, 0.25 * (e - s)), 0.0), 1.0)
+        out.append(r * r * r * (10.0 - 15.0 * r + 6.0 * r * r))
+    return np.array(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -696,9 +700,9 @@ class _ClosedLoop:
                 f"({6 if self.pose else 3},) for a {'pose' if self.pose else 'position'} DS.")
         task = v.copy()
         sched = self.schedule
-        if len(sched.f_start):
+        if sched.force(t) is not None:  # some Force window is on: add them, ramped
             task = task + onset_weight(t, sched.f_start, sched.f_end) @ sched.f_vel
-        if len(sched.h_start):
+        if sched.held(t):
             task = task * (1.0 - float(onset_weight(t, sched.h_start, sched.h_end).max()))
         task[:3] *= self.unit
         J = self.arm.jacobian(q_d)[self.rows]
