@@ -769,7 +769,7 @@ class _ClosedLoop:
             for push in self.wrenches:
                 if push.active(t):
                     J = arm.jacobian(q)[: push.force.shape[0]]
-                    weight = float(onset_weight(t, push.start, push.end))
+                    weight = float(onset_weight(t, push.start, push.end)[0])
                     tau_total = tau_total + J.T @ (weight * push.force)
             cached = (M, h) if cfg.payload == 0.0 else None
             q_next, qd_next = self.plant.step(q, qd, tau_total, cached)
