@@ -14,6 +14,7 @@ from stableds import LPVDS, SEDS, rollout
 from stableds.data import load_builtin
 from stableds.demos import Demonstrations
 from stableds.ds.base import DURATION_PER_RATE, RATE_PER_DURATION, duration_margin
+from stableds.ds.seds import SEDS_RATE_PER_DURATION
 
 
 def _rescaled(demos: Demonstrations, space: float, time: float) -> Demonstrations:
@@ -62,14 +63,14 @@ def test_defaults_invariant_to_units_and_duration(base_demos, base_ratios, space
     assert margin_T2 == pytest.approx(margin_T, rel=1e-9)
     # SEDS's fitted rate depends on a non-convex L-BFGS path that rounding moves; it always
     # keeps the guaranteed floor.
-    assert min(seds_rate_T, seds_rate_T2) >= RATE_PER_DURATION * (1 - 1e-9)
+    assert min(seds_rate_T, seds_rate_T2) >= SEDS_RATE_PER_DURATION["mse"] * (1 - 1e-9)
     assert lpv_rate_T2 == pytest.approx(lpv_rate_T, rel=1e-3)
     np.testing.assert_allclose(times2, times, rtol=1e-2, atol=2.5 * step)
 
 
 def test_default_rate_is_at_least_one_per_duration(base_demos, base_ratios):
     _, seds_rate_T, lpv_rate_T, _, _ = base_ratios
-    assert seds_rate_T >= RATE_PER_DURATION * (1 - 1e-9)
+    assert seds_rate_T >= SEDS_RATE_PER_DURATION["mse"] * (1 - 1e-9)
     # QLF: V = ‖e‖², so the rate is at least the margin itself.
     assert lpv_rate_T >= RATE_PER_DURATION * (1 - 1e-6)
 

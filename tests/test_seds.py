@@ -12,7 +12,14 @@ from scipy.optimize import approx_fprime
 
 from stableds.demos import Demonstrations
 from stableds.ds.base import mixture_cache, mixture_velocity
-from stableds.ds.seds import SEDS, SELECT_PATIENCE, _thinning_step
+from stableds.ds.seds import (
+    MIN_RESPONSIBILITY_SHARE,
+    SEDS,
+    SEDS_INWARD_RATE_PER_DURATION,
+    SELECT_PATIENCE,
+    _candidate_ks,
+    _thinning_step,
+)
 from stableds.exceptions import ConvergenceWarning, DataError, SolverError
 from stableds.io import model_from_json, model_to_json
 from stableds.math.gaussian import gmm_log_likelihood, gmr_linear_parameters
@@ -206,8 +213,9 @@ def _wave_demos(n_demos: int = 3, T: int = 150) -> Demonstrations:
 def test_bic_lets_k_grow_only_where_it_helps():
     wave = SEDS(n_components="bic", k_range=(1, 6), random_state=0).fit(_wave_demos())
     chosen = min(wave.bic_scores_, key=wave.bic_scores_.get)
-    # Components no training point belongs to are dropped after the solve.
-    assert 3 <= wave.n_components_ <= chosen
+    # Components no training point belongs to are dropped after the solve. (Two linear
+    # systems suffice for the wave since the MSE floor is 0.1 / T; it took 3 at 0.3 / T.)
+    assert 2 <= wave.n_components_ <= chosen
     assert wave.bic_scores_[wave.n_components_] < wave.bic_scores_[1]
     # One linear DS plus 5 % velocity noise: extra components only fit noise.
     rng = np.random.default_rng(0)
@@ -230,9 +238,11 @@ def test_default_k_is_the_largest_the_data_support(demos2d):
     # k_max is lowered to n // (2d + 1) when the data cannot support it.
     small = demos2d.subset([0])
     X, V = small.X[:23], small.X_dot[:23]
+    assert _candidate_ks("max", (1, 12), 23, 2) == [23 // 5]
     capped = SEDS(k_range=(1, 12), max_iter=20, random_state=0).fit(
         X, V, attractor=np.zeros(2))
-    assert capped.n_components_ == 23 // 5 and capped.bic_scores_ == {}
+    # (After the solve, components that fewer than 1 % of the points belong to are dropped.)
+    assert 1 <= capped.n_components_ <= 23 // 5 and capped.bic_scores_ == {}
     full = SEDS(k_range=(2, 3), max_iter=20, random_state=0).fit(demos2d)
     assert full.n_components_ == 3 and full.bic_scores_ == {}
     assert full.stability_certificate().holds
@@ -319,6 +329,57 @@ def test_component_margins_scale_with_each_components_rate():
     assert got == pytest.approx([base, base * 10.0, base * rho_third], rel=1e-6)
 
 
+def test_component_margins_raise_the_floor_of_components_heading_for_the_target():
+    d, base, inward = 2, 0.02, 0.06
+    means = np.array([[3.0, 4.0, -0.3, -0.4],     # moving straight to x*: cos = 1
+                      [3.0, 4.0, 0.4, -0.3],      # sideways: cos = 0
+                      [3.0, 4.0, 0.3, 0.4],       # away: cos = -1
+                      [3.0, 4.0, -0.4, -0.3]])    # in between: 0 < cos < 1
+    covs = np.zeros((4, 4, 4))
+    covs[:, :d, :d] = 1e-8 * np.eye(d)
+    covs[:, d:, d:] = 1e-8 * np.eye(d)
+    got = component_margins(means, covs, base, inward=inward)
+    mv = means[3, d:]
+    cos = -means[3, :d] @ mv / (5.0 * np.linalg.norm(mv))
+    assert 0 < cos < 1
+    assert got == pytest.approx([inward, base, base, base + (inward - base) * cos], rel=1e-6)
+    # Without ``inward`` every component keeps the set-wide floor (all slower than ρ = 1).
+    assert component_margins(means, covs, base) == pytest.approx([base] * 4, rel=1e-6)
+
+
+def test_components_few_points_belong_to_are_dropped_and_the_solve_continues():
+    """``margin="auto"``: a component below MIN_RESPONSIBILITY_SHARE of the points is removed
+    and the others are refitted (the points it held are fitted again), certificate kept."""
+    demos = _arriving_demos()
+    X = demos.X - demos.attractor
+    sx = float(np.sqrt(np.mean(np.var(demos.X, axis=0))))
+    sv = float(np.sqrt(np.mean(demos.X_dot ** 2)))
+    E, V = X / sx, demos.X_dot / sv
+    # Two components on the data and a third one on a handful of points beside them.
+    far_pt = E[np.argmax(E[:, 0])] + np.array([0.0, 0.05])
+    eye = np.broadcast_to(np.eye(2), (3, 2, 2))
+    init = SedsParams(weights=np.array([0.5, 0.495, 0.005]),
+                      means=np.vstack([E.mean(axis=0), 0.2 * E.mean(axis=0), far_pt]),
+                      cov_x=np.stack([np.eye(2), 0.1 * np.eye(2), 2e-3 * np.eye(2)]),
+                      A=-np.stack([np.eye(2)] * 3), cond_cov=eye.copy())
+    result = solve_seds(E, V, init, objective="mse", margin=0.01, reg=1e-4, max_iter=5)
+    _, _, mask = drop_unused_components(result, E, None,
+                                        min_responsibility=MIN_RESPONSIBILITY_SHARE * len(E))
+    assert not mask[2] and mask[:2].all()
+    model = SEDS(n_components=3, max_iter=50)
+    more, far, n_iter = model._drop_and_resolve(result, E, V, None, np.full(3, 0.01), "mse",
+                                                1e-4, 50, result.n_iter, 5e-4)
+    assert far is None and more.params.n_components == 2
+    assert n_iter > result.n_iter
+    top = np.linalg.eigvalsh(more.params.A + np.swapaxes(more.params.A, 1, 2)).max(axis=1)
+    assert np.all(top <= -0.01 * (1 - 1e-9))
+    # The refit is no worse than the kept components left as they were.
+    kept, _, _ = drop_unused_components(result, E, None,
+                                        min_responsibility=MIN_RESPONSIBILITY_SHARE * len(E))
+    layout = SedsLayout(2, 2, "mse", 0.01, 1e-4)
+    assert more.value <= seds_objective(pack_parameters(kept.params, layout), layout, E, V)[0]
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), K=st.integers(1, 4))
 def test_per_component_margins_hold_exactly(seed, K):
@@ -356,13 +417,16 @@ def test_auto_margins_raise_the_floor_where_motion_is_fast():
     assert np.all(top <= -auto.margins_ * (1 - 1e-6))
     assert auto.stability_certificate().holds
     # Speed is constant, so a component's rate grows as its distance to x* shrinks: the
-    # nearest component gets the highest floor, the farthest keeps the set-wide one, grown
-    # only by its size: ε (1 + tr Σ_k / (d s²)), s² the data's mean variance.
+    # nearest component gets the highest floor, the farthest keeps the floor of data that
+    # head straight for x* (the strokes are straight), grown only by its size:
+    # ε_in (1 + tr Σ_k / (d s²)), s² the data's mean variance.
     order = np.argsort(np.linalg.norm(auto.means_ - auto.attractor_, axis=1))
     assert auto.margins_[order[0]] > 2.0 * auto.margins_[order[-1]]
     far = order[-1]
     size = np.trace(auto.covariances_[far]) / (2 * np.mean(np.var(demos.X, axis=0)))
-    assert auto.margins_[far] == pytest.approx(auto.margin_ * (1 + size), rel=1e-5)
+    eps_in = SEDS_INWARD_RATE_PER_DURATION["mse"] / demos.longest_duration
+    assert auto.margin_ < eps_in
+    assert auto.margins_[far] == pytest.approx(eps_in * (1 + size), rel=2e-2)
 
 
 def test_float_margin_is_one_floor_for_all(demos2d):
@@ -602,8 +666,9 @@ def test_components_no_point_belongs_to_are_dropped(far):
                         cov_x=0.5 * eye.copy(), A=A, cond_cov=eye.copy())
     result = SedsResult(params=params, value=1.0, initial_value=2.0, n_iter=3, converged=True,
                         status=0, message="", margins=np.array([0.1, 0.2, 0.3]))
-    kept, far_kept, n_dropped = drop_unused_components(result, X, far, min_responsibility=1e-3)
-    assert n_dropped == 1 and kept.params.n_components == 2
+    kept, far_kept, mask = drop_unused_components(result, X, far, min_responsibility=1e-3)
+    np.testing.assert_array_equal(mask, [True, True, False])
+    assert kept.params.n_components == 2
     np.testing.assert_array_equal(kept.margins, [0.1, 0.2])
     total = kept.params.weights.sum() + (far_kept.weight if far else 0.0)
     assert total == pytest.approx(1.0, rel=1e-12)
@@ -616,4 +681,4 @@ def test_components_no_point_belongs_to_are_dropped(far):
     np.testing.assert_allclose(field(kept.params, far_kept), field(params, far), rtol=1e-9,
                                atol=1e-12)
     same, _, none = drop_unused_components(kept, X, far_kept, min_responsibility=1e-3)
-    assert none == 0 and same is kept
+    assert none.all() and same is kept

@@ -485,7 +485,8 @@ DURATION_PER_RATE = 3.0
 
 
 def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
-                    demos: Demonstrations | None = None) -> float:
+                    demos: Demonstrations | None = None, *,
+                    rate_per_duration: float = RATE_PER_DURATION) -> float:
     """The default rate floor λ₀ = RATE_PER_DURATION / T of the certified methods (1/time).
 
     The rule: a certificate's time bound (``math.lyapunov``) is t ≤ ln(V₀/(λ_min(P) tol²))/λ,
@@ -505,6 +506,8 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
     demos : Demonstrations, optional
         Gives T (the longest ``times[-1] - times[0]``); without it T is estimated as
         ``DURATION_PER_RATE`` RMS distances to the attractor over the RMS speed.
+    rate_per_duration : float, default RATE_PER_DURATION
+        κ = λ₀·T; SEDS uses its own, lower κ (``stableds.ds.seds.SEDS_RATE_PER_DURATION``).
 
     Returns
     -------
@@ -518,7 +521,7 @@ def duration_margin(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
         s_x = float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
         s_v = float(np.sqrt(np.mean(np.sum(X_dot ** 2, axis=1)))) or 1.0
         T = DURATION_PER_RATE * s_x / s_v
-    return RATE_PER_DURATION / T
+    return rate_per_duration / T
 
 
 #: ``temperature="auto"``: the field may turn its direction by at most this many degrees over

@@ -61,8 +61,22 @@ FAR_SPREAD = 10.0
 #: ``margin="auto"``: margins grow with the component's size (see ``SedsLayout.size_scale``).
 SIZE_MARGIN = 1.0
 #: Learned components that fewer than this many training points (in summed responsibility)
-#: belong to are dropped after the solve (see ``optim.seds.drop_unused_components``).
+#: belong to are dropped after the solve (see ``optim.seds.drop_unused_components``) ...
 MIN_RESPONSIBILITY = 1e-3
+#: ... and, with the solve continued on the components kept, those that this share of the
+#: training points does not reach (``margin="auto"`` only, see the class docstring).
+MIN_RESPONSIBILITY_SHARE = 0.01
+#: ``margin="auto"``: κ of the rate floor λ₀ = κ / T (:func:`~stableds.ds.base.duration_margin`,
+#: T the longest demonstration's duration) per objective. For MSE lower than LPV-DS'
+#: ``RATE_PER_DURATION`` = 0.3, since the floor binds on every component whose data move
+#: sideways or away from the target, at a cost in velocity accuracy; the likelihood, which
+#: does not see the field, keeps 0.3 (at 0.1 its grid starts on LASA BendedLine's outward
+#: stroke no longer arrive; ``benchmarks/README.md``, "Time to target (issue 14)") ...
+SEDS_RATE_PER_DURATION = {"mse": 0.1, "likelihood": 0.3}
+#: ... and the floor of components whose data head straight for the target (see
+#: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
+#: the direction of the target (for the likelihood the same as the set-wide floor).
+SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -93,10 +107,11 @@ class SEDS(LinearMixtureDS):
         joint mixture.
     margin : float or "auto", default "auto"
         Stability margin in the data's units (1/time): every A_k + A_kᵀ ⪯ −ε I. ``"auto"``
-        uses ε = max(``AUTO_MARGIN[objective]`` · RMS(ẋ) / RMS-spread(x),
-        :func:`~stableds.ds.base.duration_margin`), a guaranteed rate of at least 0.3 / (longest
-        demo duration), raised per component (see Notes); a float gives every component that
-        margin.
+        uses ε = max(``AUTO_MARGIN[objective]`` · RMS(ẋ) / RMS-spread(x), κ / T), T the longest
+        demo duration and κ = ``SEDS_RATE_PER_DURATION[objective]`` (0.1 for MSE, 0.3 for
+        the likelihood; :func:`~stableds.ds.base.duration_margin`), a guaranteed rate of at
+        least κ / T,
+        raised per component (see Notes); a float gives every component that margin.
     max_iter : int, default 2000
         L-BFGS-B iterations of the chosen K in total; a cap, not the stopping rule (a
         ConvergenceWarning when it stops the solver, ``fit_info_["stop_reason"]`` "max_iter").
@@ -175,9 +190,23 @@ class SEDS(LinearMixtureDS):
     its RMS distance to x*, ρ the same for all data and s their RMS spread
     (:func:`~stableds.optim.seds.component_margins`): a component that is fast for its
     distance, or wide, must contract faster, so none lays a slow field over the space around
-    the data. Components that no training point belongs to (summed responsibility below
-    ``MIN_RESPONSIBILITY``) are dropped after the solve: they do not change the fit but could
-    own a region off the data.
+    the data. For MSE the base ε itself rises from the set-wide floor κ / T towards
+    ``SEDS_INWARD_RATE_PER_DURATION["mse"]`` / T = 0.6 / T with the cosine between the
+    component's mean velocity and the direction to x* (none for components moving sideways
+    or away): the
+    floor costs velocity accuracy only where the data do not head for the target, and it
+    governs the components fitted to slow data (demonstrations starting or pausing at rest),
+    whose field otherwise carries starts beside the demonstrations in at the floor.
+    Components that fewer than ``MIN_RESPONSIBILITY_SHARE`` (1 %) of the training points
+    belong to (summed responsibility) are dropped after the solve, and the solve continues on
+    the others (at least ``select_iter`` more iterations), which refits the points they held:
+    such a component is not pinned by the data, and its tail can own the space beside them
+    (LASA Line: a component of 11 points beyond the demonstrations' starts held grid starts
+    2–3 mm beside them at its margin). This applies to the MSE objective with K chosen by a
+    rule ("max", "bic") and ``margin="auto"``; otherwise only the components below
+    ``MIN_RESPONSIBILITY`` points are dropped, and the solve is not continued (for the
+    likelihood, whose many narrow components hold few points each, dropping them cost
+    accuracy on LASA BendedLine).
 
     *Far field.* Far from the data GMR follows the slowest-decaying component. With
     ``far_field=True`` one more, fixed component (prior ``FAR_WEIGHT``, mean x*,
@@ -289,16 +318,26 @@ class SEDS(LinearMixtureDS):
         # ε on the scaled A_s = (sx/sv)A; the small extra keeps the certificate's ≤ −ε
         # comparison safe from rounding.
         if self.margin == "auto":
-            eps = max(AUTO_MARGIN[objective] * sv / sx,
-                      duration_margin(X, X_dot, attractor, demos))
+            data_rate = AUTO_MARGIN[objective] * sv / sx
+            eps = max(data_rate, duration_margin(
+                X, X_dot, attractor, demos, rate_per_duration=SEDS_RATE_PER_DURATION[objective]))
+            eps_in = max(data_rate, duration_margin(
+                X, X_dot, attractor, demos,
+                rate_per_duration=SEDS_INWARD_RATE_PER_DURATION[objective]))
         else:
-            eps = float(self.margin)
+            eps = eps_in = float(self.margin)
         self.margin_ = eps
-        eps_s = eps * sx / sv * (1.0 + 1e-6)
+        eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6))
+        solve_far = far if objective == "mse" else None
         with threadpool_limits(limits=1):
-            result, scores, n_iter = self._select_and_solve(
-                E, V, candidates, objective, eps_s, reg, max_iter, tol,
-                far if objective == "mse" else None)
+            result, scores, n_iter, margins = self._select_and_solve(
+                E, V, candidates, objective, eps_s, reg, max_iter, tol, solve_far)
+            if self.margin == "auto" and objective == "mse" and isinstance(self.n_components,
+                                                                          str):
+                result, solve_far, n_iter = self._drop_and_resolve(
+                    result, E, V, solve_far, margins, objective, reg, max_iter, n_iter, tol)
+        if objective == "mse":
+            far = solve_far
         if objective == "likelihood" and far is not None:
             # Appended after the solve: the learned priors make room for it (Σ π = 1).
             p = result.params
@@ -318,9 +357,31 @@ class SEDS(LinearMixtureDS):
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
                               status="certificate_failed", solver="L-BFGS-B")
 
+    def _drop_and_resolve(self, result: SedsResult, E: np.ndarray, V: np.ndarray,
+                          far: FarField | None, margins: np.ndarray | float, objective: str,
+                          reg: float, max_iter: int, n_iter: int, tol: float
+                          ) -> tuple[SedsResult, FarField | None, int]:
+        """Drop the components that fewer than ``MIN_RESPONSIBILITY_SHARE`` of the points
+        belong to and continue the solve on the others (the rest of ``max_iter``, at least
+        ``select_iter`` iterations), so that the points they held are refitted."""
+        n = E.shape[0]
+        kept_result, kept_far, kept = drop_unused_components(
+            result, E, far, min_responsibility=max(MIN_RESPONSIBILITY,
+                                                   MIN_RESPONSIBILITY_SHARE * n))
+        if kept.all():
+            return result, far, n_iter
+        margins = margins if np.ndim(margins) == 0 else np.asarray(margins)[kept]
+        more = solve_seds(E, V, kept_result.params, objective=objective, margin=margins,
+                          reg=reg, max_iter=max(max_iter - n_iter, self.select_iter), tol=tol,
+                          far=kept_far, size_scale=self._size_scale(),
+                          stage=f"SEDS K={kept_result.params.n_components}")
+        return more, kept_far, n_iter + more.n_iter
+
     def _select_and_solve(self, E: np.ndarray, V: np.ndarray, candidates: list[int],
-                          objective: str, eps_s: float, reg: float, max_iter: int, tol: float,
-                          far: FarField | None) -> tuple[SedsResult, dict[int, float], int]:
+                          objective: str, eps_s: tuple[float, float], reg: float, max_iter: int,
+                          tol: float,
+                          far: FarField | None
+                          ) -> tuple[SedsResult, dict[int, float], int, np.ndarray | float]:
         """Score K in increasing order by BIC on a thinned copy, finish the chosen K on all data.
 
         Each candidate gets EM + the feasible transform + ``select_iter`` iterations on every
@@ -340,7 +401,7 @@ class SEDS(LinearMixtureDS):
             result = solve_seds(E, V, init, objective=objective, margin=margins, reg=reg,
                                 max_iter=max_iter, tol=tol, far=far, size_scale=self._size_scale(),
                                 stage=f"SEDS K={k}")
-            return result, {}, result.n_iter
+            return result, {}, result.n_iter, margins
         step = _thinning_step(n, d, candidates[-1], self.select_points)
         Es, Vs = E[::step], V[::step]
         budget = min(self.select_iter, max_iter)
@@ -369,12 +430,14 @@ class SEDS(LinearMixtureDS):
                                 reg=reg, max_iter=max(max_iter - n_iter, 1), tol=tol,
                                 far=far, size_scale=self._size_scale(), stage=f"SEDS K={best}")
             n_iter += result.n_iter
-        return result, scores, n_iter
+        return result, scores, n_iter, margins[best]
 
-    def _margins(self, gmm: Any, eps_s: float) -> np.ndarray | float:
+    def _margins(self, gmm: Any, eps_s: tuple[float, float]) -> np.ndarray | float:
+        """The solve's margins on the scaled data from the set-wide floor and the floor of
+        components whose data move straight to the target, ``eps_s``."""
         if self.margin != "auto":
-            return eps_s
-        return component_margins(gmm.means, gmm.covariances, eps_s)
+            return eps_s[0]
+        return component_margins(gmm.means, gmm.covariances, eps_s[0], inward=eps_s[1])
 
     def _size_scale(self) -> float:
         return SIZE_MARGIN if self.margin == "auto" else 0.0

@@ -501,19 +501,24 @@ def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
                       A=A_new, cond_cov=C)
 
 
-def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float
-                      ) -> np.ndarray:
-    """Per-component margins ε_k = base · max(1, ρ_k) from an EM fit on scaled data.
+def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float, *,
+                      inward: float | None = None) -> np.ndarray:
+    """Per-component margins ε_k = b_k · max(1, ρ_k) from an EM fit on scaled data.
 
     ρ_k = sqrt(‖μ_ẋ‖² + tr Σ_ẋ) / sqrt(‖μ_x‖² + tr Σ_x) is the component's own rate (RMS speed
     over RMS distance to the attractor of its points); on the scaled data (RMS velocity and
-    RMS spread 1) the whole set's rate is about 1.
+    RMS spread 1) the whole set's rate is about 1. b_k = ``base``, or with ``inward`` given,
+    b_k = base + (inward − base) · max(0, c_k), c_k = −μ_ẋᵀμ_x / (‖μ_ẋ‖ ‖μ_x‖) the cosine
+    between the component's mean velocity and the direction to the attractor: a component
+    whose data head for the target loses no direction accuracy by contracting faster, one
+    whose data move sideways or away keeps the lower floor.
 
     Parameters
     ----------
     joint_means : ndarray (K, 2d)       in the attractor frame, scaled
     joint_covs : ndarray (K, 2d, 2d)
     base : float                        the set-wide margin ε
+    inward : float, optional            the floor of components moving straight to x* (≥ base)
 
     Returns
     -------
@@ -524,7 +529,14 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
     tr_v = np.trace(joint_covs[:, d:, d:], axis1=1, axis2=2)
     dist = np.sqrt(np.sum(joint_means[:, :d] ** 2, axis=1) + tr)
     speed = np.sqrt(np.sum(joint_means[:, d:] ** 2, axis=1) + tr_v)
-    return base * np.maximum(1.0, speed / np.maximum(dist, 1e-12))
+    floor = np.full(len(joint_means), float(base))
+    if inward is not None:
+        mx, mv = joint_means[:, :d], joint_means[:, d:]
+        norm = np.linalg.norm(mx, axis=1) * np.linalg.norm(mv, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos = np.where(norm > 0, -np.einsum("kd,kd->k", mx, mv) / norm, 0.0)
+        floor = floor + (max(float(inward), float(base)) - base) * np.clip(cos, 0.0, 1.0)
+    return floor * np.maximum(1.0, speed / np.maximum(dist, 1e-12))
 
 
 # -- solver ---------------------------------------------------------------------------------
@@ -640,11 +652,12 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
 
 def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | None, *,
                            min_responsibility: float
-                           ) -> tuple[SedsResult, FarField | None, int]:
+                           ) -> tuple[SedsResult, FarField | None, np.ndarray]:
     """Remove learned components that (almost) no training point belongs to.
 
-    Such a component does not change the fit (the data never see it) but may still own a
-    region off the data, where its field can be arbitrarily slow. Every remaining prior, the
+    Such a component barely changes the fit (the data hardly see it) but may still own a
+    region off or beside the data, where its field can be arbitrarily slow. Every remaining
+    prior, the
     far field's included, is divided by 1 − π_dropped: the ratios between the remaining
     components, and so their share of each point, are unchanged; a point's field changes
     only by the dropped components' share of it (summed over the data: below
@@ -661,7 +674,8 @@ def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | No
     -------
     result : SedsResult         with the kept components (at least one)
     far : FarField or None      with its weight rescaled
-    n_dropped : int
+    kept : ndarray (K,) of bool
+        Which learned components were kept (all True when none was dropped).
     """
     p = result.params
     Xt = np.ascontiguousarray(X.T)
@@ -673,14 +687,13 @@ def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | No
     gamma, _ = _softmax_k(logw)
     keep = gamma[:p.n_components].sum(axis=1) >= min_responsibility
     if keep.all() or not keep.any():
-        return result, far, 0
+        return result, far, np.ones(p.n_components, dtype=bool)
     scale = 1.0 / (1.0 - float(p.weights[~keep].sum()))
     params = SedsParams(weights=p.weights[keep] * scale, means=p.means[keep],
                         cov_x=p.cov_x[keep], A=p.A[keep], cond_cov=p.cond_cov[keep])
     if far is not None:
         far = replace(far, weight=far.weight * scale)
-    return (replace(result, params=params, margins=result.margins[keep]), far,
-            int(np.sum(~keep)))
+    return replace(result, params=params, margins=result.margins[keep]), far, keep
 
 
 def with_far_field(params: SedsParams, far: FarField | None) -> SedsParams:
