@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -103,15 +104,35 @@ FAR = FarField(weight=0.05, spread=3.0, rate=0.7, cond_var=0.5)
 @pytest.mark.parametrize("objective", ["mse", "likelihood"])
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("size_scale", [0.0, 2.0])
-def test_gradient_matches_finite_differences(objective, d, far, size_scale):
+@pytest.mark.parametrize("temperature", [1.0, 2.5])
+def test_gradient_matches_finite_differences(objective, d, far, size_scale, temperature):
     rng = np.random.default_rng(d)
     layout = SedsLayout(3, d, objective, margin=(0.05, 0.1, 0.2), reg=1e-3, far=far,
-                        size_scale=size_scale)
+                        size_scale=size_scale, temperature=temperature)
     theta = 0.5 * rng.normal(size=layout.size)
     X, V = rng.normal(size=(40, d)), rng.normal(size=(40, d))
     J, g = seds_objective(theta, layout, X, V)
     num = approx_fprime(theta, lambda t: seds_objective(t, layout, X, V)[0], 1e-6)
     assert np.allclose(g, num, atol=2e-5 * max(1.0, np.abs(num).max()))
+
+
+@pytest.mark.parametrize("far", [None, FAR])
+@pytest.mark.parametrize("tau", [1.0, 3.0])
+def test_mse_objective_is_the_error_of_the_tempered_field(far, tau):
+    """The MSE is measured with the scheduling weights the model is evaluated with:
+    ``ds.base.mixture_cache(..., temperature=τ)`` of the stored mixture, far field included."""
+    rng = np.random.default_rng(7)
+    layout = SedsLayout(3, 2, "mse", margin=0.05, reg=1e-3, far=far, temperature=tau)
+    theta = 0.5 * rng.normal(size=layout.size)
+    X, V = rng.normal(size=(60, 2)), rng.normal(size=(60, 2))
+    J, _ = seds_objective(theta, layout, X, V)
+    q = with_far_field(unpack_parameters(theta, layout), far)
+    F = mixture_velocity(X, mixture_cache(q.weights, q.means, q.cov_x, q.A,
+                                          np.zeros(q.means.shape), temperature=tau))
+    assert J == pytest.approx(0.5 * np.mean(np.sum((F - V) ** 2, axis=1)), rel=1e-10)
+    if tau != 1.0:
+        J1, _ = seds_objective(theta, replace(layout, temperature=1.0), X, V)
+        assert abs(J1 - J) > 1e-6 * J
 
 
 @pytest.mark.parametrize("far", [None, FAR])
@@ -367,9 +388,9 @@ def test_components_few_points_belong_to_are_dropped_and_the_solve_continues():
                                         min_responsibility=MIN_RESPONSIBILITY_SHARE * len(E))
     assert not mask[2] and mask[:2].all()
     model = SEDS(n_components=3, max_iter=50)
-    more, far, n_iter = model._drop_and_resolve(result, E, V, None, np.full(3, 0.01), "mse",
-                                                1e-4, 50, result.n_iter, 5e-4)
-    assert far is None and more.params.n_components == 2
+    more, far, n_iter, margins = model._drop_and_resolve(result, E, V, None, np.full(3, 0.01),
+                                                         "mse", 1e-4, 50, result.n_iter, 5e-4)
+    assert far is None and more.params.n_components == 2 and margins.shape == (2,)
     assert n_iter > result.n_iter
     top = np.linalg.eigvalsh(more.params.A + np.swapaxes(more.params.A, 1, 2)).max(axis=1)
     assert np.all(top <= -0.01 * (1 - 1e-9))
@@ -682,3 +703,25 @@ def test_components_no_point_belongs_to_are_dropped(far):
                                atol=1e-12)
     same, _, none = drop_unused_components(kept, X, far_kept, min_responsibility=1e-3)
     assert none.all() and same is kept
+
+
+@pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
+def test_a_number_temperature_is_inside_the_mse_objective(demos2d):
+    """``temperature=τ`` fits the components to the tempered weights they are used with: the
+    training MSE at τ is lower than that of the τ = 1 fit tempered afterwards (the field
+    before, for SEDS), and the stored J is that of the tempered field."""
+    tau = 4.0
+    fitted = SEDS(n_components=4, temperature=tau, off_data="mixture", random_state=0).fit(
+        demos2d)
+    plain = SEDS(n_components=4, temperature=1.0, off_data="mixture", random_state=0).fit(
+        demos2d)
+    assert fitted.temperature_ == tau
+
+    def mse(m, t):
+        cache = mixture_cache(m.weights_, m.means_, m.covariances_, m.A_, m.b_, temperature=t)
+        return 0.5 * float(np.mean(np.sum((mixture_velocity(demos2d.X, cache)
+                                           - demos2d.X_dot) ** 2, axis=1)))
+
+    assert fitted.objective_value_ == pytest.approx(mse(fitted, tau), rel=1e-9)
+    assert mse(fitted, tau) < 0.95 * mse(plain, tau)
+    assert fitted.stability_certificate().holds

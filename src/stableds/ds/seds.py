@@ -37,14 +37,20 @@ from ..optim.seds import (
 )
 from .base import (
     OFF_DATA_MODES,
+    TEMPERATURE_ERROR_BUDGET,
+    TEMPERATURE_LADDER,
+    TURN_STEP_FRACTION,
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
     check_temperature,
+    checked_steps,
     duration_margin,
+    field_turn_excess,
     mixture_cache,
     mixture_velocity,
     off_data_field,
+    resample_by_arc_length,
     scheduling_temperature,
     state_array,
 )
@@ -77,6 +83,8 @@ SEDS_RATE_PER_DURATION = {"mse": 0.1, "likelihood": 0.3}
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
 SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
+#: ``temperature="auto"`` (MSE): most L-BFGS-B iterations of the re-solve at each τ tried.
+TEMPERATURE_ITER = 300
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -329,13 +337,23 @@ class SEDS(LinearMixtureDS):
         self.margin_ = eps
         eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6))
         solve_far = far if objective == "mse" else None
+        # The MSE is fitted with the scheduling weights the model is used with (a number τ);
+        # "auto" starts from τ = 1 (see ``_temper``).
+        tau = float(self.temperature) if objective == "mse" and not isinstance(
+            self.temperature, str) else 1.0
         with threadpool_limits(limits=1):
             result, scores, n_iter, margins = self._select_and_solve(
-                E, V, candidates, objective, eps_s, reg, max_iter, tol, solve_far)
+                E, V, candidates, objective, eps_s, reg, max_iter, tol, solve_far, tau)
             if self.margin == "auto" and objective == "mse" and isinstance(self.n_components,
                                                                           str):
-                result, solve_far, n_iter = self._drop_and_resolve(
-                    result, E, V, solve_far, margins, objective, reg, max_iter, n_iter, tol)
+                result, solve_far, n_iter, margins = self._drop_and_resolve(
+                    result, E, V, solve_far, margins, objective, reg, max_iter, n_iter, tol,
+                    tau)
+            fit_tau = None
+            if objective == "mse" and self.temperature == "auto" and demos is not None:
+                result, fit_tau, n_iter = self._temper(
+                    result, E, V, solve_far, margins, reg, tol, n_iter, X, X_dot, attractor,
+                    demos, sx, sv)
         if objective == "mse":
             far = solve_far
         if objective == "likelihood" and far is not None:
@@ -351,7 +369,8 @@ class SEDS(LinearMixtureDS):
                 f"(L-BFGS-B status {result.status}: {result.message}); increase max_iter.",
                 ConvergenceWarning, stacklevel=3)
         self.bic_scores_ = scores if len(candidates) > 1 else {}
-        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter, demos)
+        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter, demos,
+                    tau=fit_tau)
         cert = self.stability_certificate()
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
@@ -359,28 +378,78 @@ class SEDS(LinearMixtureDS):
 
     def _drop_and_resolve(self, result: SedsResult, E: np.ndarray, V: np.ndarray,
                           far: FarField | None, margins: np.ndarray | float, objective: str,
-                          reg: float, max_iter: int, n_iter: int, tol: float
-                          ) -> tuple[SedsResult, FarField | None, int]:
+                          reg: float, max_iter: int, n_iter: int, tol: float, tau: float = 1.0
+                          ) -> tuple[SedsResult, FarField | None, int, np.ndarray | float]:
         """Drop the components that fewer than ``MIN_RESPONSIBILITY_SHARE`` of the points
         belong to and continue the solve on the others (the rest of ``max_iter``, at least
-        ``select_iter`` iterations), so that the points they held are refitted."""
+        ``select_iter`` iterations), so that the points they held are refitted. Returns the
+        result, the far field, the iterations so far and the kept components' margins."""
         n = E.shape[0]
         kept_result, kept_far, kept = drop_unused_components(
             result, E, far, min_responsibility=max(MIN_RESPONSIBILITY,
                                                    MIN_RESPONSIBILITY_SHARE * n))
         if kept.all():
-            return result, far, n_iter
+            return result, far, n_iter, margins
         margins = margins if np.ndim(margins) == 0 else np.asarray(margins)[kept]
         more = solve_seds(E, V, kept_result.params, objective=objective, margin=margins,
                           reg=reg, max_iter=max(max_iter - n_iter, self.select_iter), tol=tol,
-                          far=kept_far, size_scale=self._size_scale(),
+                          far=kept_far, size_scale=self._size_scale(), temperature=tau,
                           stage=f"SEDS K={kept_result.params.n_components}")
-        return more, kept_far, n_iter + more.n_iter
+        return more, kept_far, n_iter + more.n_iter, margins
+
+    def _temper(self, result: SedsResult, E: np.ndarray, V: np.ndarray, far: FarField | None,
+                margins: np.ndarray | float, reg: float, tol: float, n_iter: int,
+                X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, demos: Demonstrations,
+                sx: float, sv: float) -> tuple[SedsResult, float, int]:
+        """``temperature="auto"`` for the MSE objective: τ inside the objective.
+
+        The rule of :func:`~stableds.ds.base.scheduling_temperature` (the first τ of
+        ``TEMPERATURE_LADDER`` at which the field turns by at most ``TURN_LIMIT_DEG`` over
+        every checked step along the demonstrations, within ``TEMPERATURE_ERROR_BUDGET`` of
+        τ = 1's mean training velocity error), with the fit re-solved at each τ tried (warm
+        start, at most ``TEMPERATURE_ITER`` iterations each) instead of tempering the τ = 1
+        fit: the components are refitted to the weights they will be used with, so the error
+        budget admits the τ the turn check needs. The search stops at the first τ that
+        passes or leaves the budget; where none passes, the τ with the fewest failing steps.
+        """
+        paths, keep = _turn_paths(demos, attractor)
+        if not paths:
+            return result, 1.0, n_iter
+
+        def score(res: SedsResult, t: float) -> tuple[float, int]:
+            q = with_far_field(res.params, far)
+            A = (sv / sx) * q.A
+            cache = mixture_cache(q.weights, attractor + sx * q.means, sx ** 2 * q.cov_x, A,
+                                  -A @ attractor, temperature=t)
+            error = float(np.mean(np.linalg.norm(mixture_velocity(X, cache) - X_dot, axis=1)))
+            n_over = field_turn_excess(lambda P: mixture_velocity(P, cache), paths, attractor,
+                                       keep=keep)[0]
+            return error, n_over
+
+        error, n_over = score(result, 1.0)
+        if n_over == 0:
+            return result, 1.0, n_iter
+        budget = (1.0 + TEMPERATURE_ERROR_BUDGET) * error
+        best = (n_over, 1.0, result)
+        current = result
+        for t in TEMPERATURE_LADDER[1:]:
+            current = solve_seds(E, V, current.params, objective="mse", margin=margins, reg=reg,
+                                 max_iter=TEMPERATURE_ITER, tol=tol, far=far,
+                                 size_scale=self._size_scale(), temperature=t,
+                                 stage=f"SEDS temperature {t:.3g}")
+            n_iter += current.n_iter
+            error, n_over = score(current, t)
+            if error > budget:
+                break
+            if n_over == 0:
+                return current, t, n_iter
+            if n_over < best[0]:
+                best = (n_over, t, current)
+        return best[2], best[1], n_iter
 
     def _select_and_solve(self, E: np.ndarray, V: np.ndarray, candidates: list[int],
                           objective: str, eps_s: tuple[float, float], reg: float, max_iter: int,
-                          tol: float,
-                          far: FarField | None
+                          tol: float, far: FarField | None, tau: float = 1.0
                           ) -> tuple[SedsResult, dict[int, float], int, np.ndarray | float]:
         """Score K in increasing order by BIC on a thinned copy, finish the chosen K on all data.
 
@@ -400,7 +469,7 @@ class SEDS(LinearMixtureDS):
                                           self._size_scale())
             result = solve_seds(E, V, init, objective=objective, margin=margins, reg=reg,
                                 max_iter=max_iter, tol=tol, far=far, size_scale=self._size_scale(),
-                                stage=f"SEDS K={k}")
+                                temperature=tau, stage=f"SEDS K={k}")
             return result, {}, result.n_iter, margins
         step = _thinning_step(n, d, candidates[-1], self.select_points)
         Es, Vs = E[::step], V[::step]
@@ -417,7 +486,7 @@ class SEDS(LinearMixtureDS):
                                           reg, self._size_scale())
             fits[k] = solve_seds(Es, Vs, init, objective=objective, margin=margins[k], reg=reg,
                                  max_iter=budget, tol=tol, far=far, size_scale=self._size_scale(),
-                                 stage=f"SEDS BIC selection K={k}")
+                                 temperature=tau, stage=f"SEDS BIC selection K={k}")
             scores[k] = seds_bic(fits[k].value, n, k, d, objective)
             rises = rises + 1 if len(scores) > 1 and scores[k] > scores[k - 1] else 0
             if rises >= SELECT_PATIENCE:
@@ -428,7 +497,8 @@ class SEDS(LinearMixtureDS):
         if step > 1 or not result.converged:
             result = solve_seds(E, V, result.params, objective=objective, margin=margins[best],
                                 reg=reg, max_iter=max(max_iter - n_iter, 1), tol=tol,
-                                far=far, size_scale=self._size_scale(), stage=f"SEDS K={best}")
+                                far=far, size_scale=self._size_scale(), temperature=tau,
+                                stage=f"SEDS K={best}")
             n_iter += result.n_iter
         return result, scores, n_iter, margins[best]
 
@@ -451,7 +521,8 @@ class SEDS(LinearMixtureDS):
 
     def _store(self, result: SedsResult, far: FarField | None, X: np.ndarray,
                X_dot: np.ndarray, attractor: np.ndarray, sx: float, sv: float, objective: str,
-               n_iter: int, demos: Demonstrations | None = None) -> None:
+               n_iter: int, demos: Demonstrations | None = None, *,
+               tau: float | None = None) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
         A = (sv / sx) * p.A
@@ -470,8 +541,9 @@ class SEDS(LinearMixtureDS):
         self.far_field_ = far is not None
         # τ after the solve: the components are certified one by one, so any weighting keeps
         # the certificate.
-        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights, mu_x,
-                                     cov_x, A, b)
+        if tau is None:
+            tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
+                                         mu_x, cov_x, A, b)
         # J of the returned model (for the likelihood the far field joined after the solve).
         if objective == "mse":
             F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b,
@@ -549,6 +621,21 @@ class SEDS(LinearMixtureDS):
                             f"{Va.shape}.")
         return gmm_log_likelihood(np.hstack([Xa, Va]), self.weights_, self.joint_means_,
                                   self.joint_covariances_)
+
+
+def _turn_paths(demos: Demonstrations, attractor: np.ndarray
+                ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The demonstrations resampled at the turn check's step (``TURN_STEP_FRACTION`` of the
+    mean arc length) and their checked steps, as
+    :func:`~stableds.ds.base.scheduling_temperature` builds them."""
+    paths = [np.asarray(p, dtype=float) for p in demos.positions]
+    lengths = [float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) for p in paths]
+    paths = [p for p, s in zip(paths, lengths, strict=True) if s > 0]
+    if not paths:
+        return [], []
+    step = TURN_STEP_FRACTION * float(np.mean([s for s in lengths if s > 0]))
+    paths = [resample_by_arc_length(p, step) for p in paths]
+    return paths, checked_steps(paths, attractor)
 
 
 def _thinning_step(n: int, d: int, k_max: int, select_points: int) -> int:

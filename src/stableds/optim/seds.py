@@ -176,6 +176,10 @@ class SedsLayout:
         ε_k(Σ_k) = ε_k · (1 + s · tr Σ_k / d) (data scaled to unit RMS spread, so a component
         as wide as the data has tr Σ_k / d ≈ 1). A wide component must then contract
         faster: it cannot spread a slow field over the space around the data.
+    temperature : float, default 1
+        τ ≥ 1 of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) the MSE objective fits
+        the field with (the far field's included), the τ the model will be evaluated with
+        (:func:`stableds.ds.base.mixture_cache`); the likelihood does not use it.
     """
 
     n_components: int
@@ -185,6 +189,7 @@ class SedsLayout:
     reg: float
     far: FarField | None = None
     size_scale: float = 0.0
+    temperature: float = 1.0
 
     @property
     def margins(self) -> np.ndarray:
@@ -410,10 +415,11 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
         log_far = np.log(far.weight) + far.log_density(Xt)
         Y_far = -far.rate * Xt
     if layout.objective == "mse":
+        tau = float(layout.temperature)
         logw = log_pi[:, None] + logNx
         if far is not None:
             logw = np.vstack([logw, log_far[None]])
-        gamma_all, _ = _softmax_k(logw)
+        gamma_all, _ = _softmax_k(logw / tau)
         gamma = gamma_all[:K]
         F = np.einsum("kn,kdn->dn", gamma, Y)
         if far is not None:
@@ -422,7 +428,8 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
         J = 0.5 * float(np.sum(E * E)) / N
         r = E / N
         gA = (gamma[:, None, :] * r[None]) @ X
-        g = gamma * (np.einsum("kdn,dn->kn", Y, r) - np.einsum("dn,dn->n", r, F)[None, :])
+        # dJ/d(log π_k + log N_k) = dJ/dlogit_k / τ.
+        g = gamma * (np.einsum("kdn,dn->kn", Y, r) - np.einsum("dn,dn->n", r, F)[None, :]) / tau
     else:
         Rv = Vt[None] - Y
         logNv, zv, prec_v = gaussian_log_pdf_columns(Rv, np.linalg.cholesky(p["cond_cov"]))
@@ -543,7 +550,7 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
 def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective: str,
                margin: float | np.ndarray, reg: float, max_iter: int = 500,
                tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0,
-               stage: str = "SEDS") -> SedsResult:
+               temperature: float = 1.0, stage: str = "SEDS") -> SedsResult:
     """Minimize the SEDS objective from a feasible ``init`` by L-BFGS-B on :func:`pack_parameters`.
 
     Parameters
@@ -557,6 +564,8 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
         ε and δ of :class:`SedsLayout`.
     size_scale : float
         s of :class:`SedsLayout` (margins that grow with the component's size).
+    temperature : float
+        τ of :class:`SedsLayout` (the scheduling weights the MSE is measured with).
     far : FarField, optional
         A fixed extra component taken into account by the objective; ``result.params`` holds
         the learned components only (priors summing to 1 − far.weight), see
@@ -579,7 +588,7 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     """
     K, d = init.weights.shape[0], X.shape[1]
     margin = float(margin) if np.ndim(margin) == 0 else tuple(float(m) for m in margin)
-    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale)
+    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale, float(temperature))
     theta0 = pack_parameters(init, layout)
     C = init.cond_cov
 
