@@ -37,20 +37,14 @@ from ..optim.seds import (
 )
 from .base import (
     OFF_DATA_MODES,
-    TEMPERATURE_ERROR_BUDGET,
-    TEMPERATURE_LADDER,
-    TURN_STEP_FRACTION,
     LinearMixtureDS,
     check_convergent_data,
     check_spd_field,
     check_temperature,
-    checked_steps,
     duration_margin,
-    field_turn_excess,
     mixture_cache,
     mixture_velocity,
     off_data_field,
-    resample_by_arc_length,
     scheduling_temperature,
     state_array,
 )
@@ -83,8 +77,6 @@ SEDS_RATE_PER_DURATION = {"mse": 0.1, "likelihood": 0.3}
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
 SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
-#: ``temperature="auto"`` (MSE): most L-BFGS-B iterations of the re-solve at each τ tried.
-TEMPERATURE_ITER = 300
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -140,11 +132,15 @@ class SEDS(LinearMixtureDS):
         Add the fixed far-field component (see Notes).
     temperature : float ≥ 1 or "auto", default "auto"
         τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
-        :class:`~stableds.ds.lpvds.LPVDS`), applied after the solve; it keeps the certificate
-        (each A_k is certified on its own). ``"auto"``: the smallest τ that passes the turn
-        check within the 5 % training-error budget
+        :class:`~stableds.ds.lpvds.LPVDS`); it keeps the certificate (each A_k is certified on
+        its own). A number: the MSE objective is measured with these weights (the likelihood
+        does not see them). ``"auto"``: applied after the solve, the smallest τ that passes
+        the turn check within the 5 % training-error budget
         (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
-        the untempered posterior, so the budget mostly keeps τ = 1.
+        the untempered posterior, so the budget mostly keeps τ = 1. (Re-solving at the τ
+        tried does not smooth the field: tempering equals the plain posterior of
+        (π'_k, τΣ_k), so the fit narrows Σ_k by about 1/τ and the switches come back;
+        ``benchmarks/README.md``, "SEDS: why the defaults".)
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
         (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
@@ -337,8 +333,7 @@ class SEDS(LinearMixtureDS):
         self.margin_ = eps
         eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6))
         solve_far = far if objective == "mse" else None
-        # The MSE is fitted with the scheduling weights the model is used with (a number τ);
-        # "auto" starts from τ = 1 (see ``_temper``).
+        # A number τ: the MSE is fitted with the scheduling weights the model is used with.
         tau = float(self.temperature) if objective == "mse" and not isinstance(
             self.temperature, str) else 1.0
         with threadpool_limits(limits=1):
@@ -349,11 +344,6 @@ class SEDS(LinearMixtureDS):
                 result, solve_far, n_iter, margins = self._drop_and_resolve(
                     result, E, V, solve_far, margins, objective, reg, max_iter, n_iter, tol,
                     tau)
-            fit_tau = None
-            if objective == "mse" and self.temperature == "auto" and demos is not None:
-                result, fit_tau, n_iter = self._temper(
-                    result, E, V, solve_far, margins, reg, tol, n_iter, X, X_dot, attractor,
-                    demos, sx, sv)
         if objective == "mse":
             far = solve_far
         if objective == "likelihood" and far is not None:
@@ -369,8 +359,7 @@ class SEDS(LinearMixtureDS):
                 f"(L-BFGS-B status {result.status}: {result.message}); increase max_iter.",
                 ConvergenceWarning, stacklevel=3)
         self.bic_scores_ = scores if len(candidates) > 1 else {}
-        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter, demos,
-                    tau=fit_tau)
+        self._store(result, far, X, X_dot, attractor, sx, sv, objective, n_iter, demos)
         cert = self.stability_certificate()
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
@@ -396,56 +385,6 @@ class SEDS(LinearMixtureDS):
                           far=kept_far, size_scale=self._size_scale(), temperature=tau,
                           stage=f"SEDS K={kept_result.params.n_components}")
         return more, kept_far, n_iter + more.n_iter, margins
-
-    def _temper(self, result: SedsResult, E: np.ndarray, V: np.ndarray, far: FarField | None,
-                margins: np.ndarray | float, reg: float, tol: float, n_iter: int,
-                X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, demos: Demonstrations,
-                sx: float, sv: float) -> tuple[SedsResult, float, int]:
-        """``temperature="auto"`` for the MSE objective: τ inside the objective.
-
-        The rule of :func:`~stableds.ds.base.scheduling_temperature` (the first τ of
-        ``TEMPERATURE_LADDER`` at which the field turns by at most ``TURN_LIMIT_DEG`` over
-        every checked step along the demonstrations, within ``TEMPERATURE_ERROR_BUDGET`` of
-        τ = 1's mean training velocity error), with the fit re-solved at each τ tried (warm
-        start, at most ``TEMPERATURE_ITER`` iterations each) instead of tempering the τ = 1
-        fit: the components are refitted to the weights they will be used with, so the error
-        budget admits the τ the turn check needs. The search stops at the first τ that
-        passes or leaves the budget; where none passes, the τ with the fewest failing steps.
-        """
-        paths, keep = _turn_paths(demos, attractor)
-        if not paths:
-            return result, 1.0, n_iter
-
-        def score(res: SedsResult, t: float) -> tuple[float, int]:
-            q = with_far_field(res.params, far)
-            A = (sv / sx) * q.A
-            cache = mixture_cache(q.weights, attractor + sx * q.means, sx ** 2 * q.cov_x, A,
-                                  -A @ attractor, temperature=t)
-            error = float(np.mean(np.linalg.norm(mixture_velocity(X, cache) - X_dot, axis=1)))
-            n_over = field_turn_excess(lambda P: mixture_velocity(P, cache), paths, attractor,
-                                       keep=keep)[0]
-            return error, n_over
-
-        error, n_over = score(result, 1.0)
-        if n_over == 0:
-            return result, 1.0, n_iter
-        budget = (1.0 + TEMPERATURE_ERROR_BUDGET) * error
-        best = (n_over, 1.0, result)
-        current = result
-        for t in TEMPERATURE_LADDER[1:]:
-            current = solve_seds(E, V, current.params, objective="mse", margin=margins, reg=reg,
-                                 max_iter=TEMPERATURE_ITER, tol=tol, far=far,
-                                 size_scale=self._size_scale(), temperature=t,
-                                 stage=f"SEDS temperature {t:.3g}")
-            n_iter += current.n_iter
-            error, n_over = score(current, t)
-            if error > budget:
-                break
-            if n_over == 0:
-                return current, t, n_iter
-            if n_over < best[0]:
-                best = (n_over, t, current)
-        return best[2], best[1], n_iter
 
     def _select_and_solve(self, E: np.ndarray, V: np.ndarray, candidates: list[int],
                           objective: str, eps_s: tuple[float, float], reg: float, max_iter: int,
@@ -521,8 +460,7 @@ class SEDS(LinearMixtureDS):
 
     def _store(self, result: SedsResult, far: FarField | None, X: np.ndarray,
                X_dot: np.ndarray, attractor: np.ndarray, sx: float, sv: float, objective: str,
-               n_iter: int, demos: Demonstrations | None = None, *,
-               tau: float | None = None) -> None:
+               n_iter: int, demos: Demonstrations | None = None) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
         A = (sv / sx) * p.A
@@ -541,9 +479,8 @@ class SEDS(LinearMixtureDS):
         self.far_field_ = far is not None
         # τ after the solve: the components are certified one by one, so any weighting keeps
         # the certificate.
-        if tau is None:
-            tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
-                                         mu_x, cov_x, A, b)
+        tau = scheduling_temperature(self.temperature, X, X_dot, attractor, demos, p.weights,
+                                     mu_x, cov_x, A, b)
         # J of the returned model (for the likelihood the far field joined after the solve).
         if objective == "mse":
             F = mixture_velocity(X, mixture_cache(p.weights, mu_x, cov_x, A, b,
@@ -621,21 +558,6 @@ class SEDS(LinearMixtureDS):
                             f"{Va.shape}.")
         return gmm_log_likelihood(np.hstack([Xa, Va]), self.weights_, self.joint_means_,
                                   self.joint_covariances_)
-
-
-def _turn_paths(demos: Demonstrations, attractor: np.ndarray
-                ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The demonstrations resampled at the turn check's step (``TURN_STEP_FRACTION`` of the
-    mean arc length) and their checked steps, as
-    :func:`~stableds.ds.base.scheduling_temperature` builds them."""
-    paths = [np.asarray(p, dtype=float) for p in demos.positions]
-    lengths = [float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) for p in paths]
-    paths = [p for p, s in zip(paths, lengths, strict=True) if s > 0]
-    if not paths:
-        return [], []
-    step = TURN_STEP_FRACTION * float(np.mean([s for s in lengths if s > 0]))
-    paths = [resample_by_arc_length(p, step) for p in paths]
-    return paths, checked_steps(paths, attractor)
 
 
 def _thinning_step(n: int, d: int, k_max: int, select_points: int) -> int:
