@@ -113,7 +113,8 @@ class SEDS(LinearMixtureDS):
         least κ / T,
         raised per component (see Notes); a float gives every component that margin.
     max_iter : int, default 2000
-        L-BFGS-B iterations of the chosen K in total; a cap, not the stopping rule (a
+        L-BFGS-B iterations of the chosen K in total (and of the continued solve after the
+        1 % rule drops components, see Notes); a cap, not the stopping rule (a
         ConvergenceWarning when it stops the solver, ``fit_info_["stop_reason"]`` "max_iter").
     tol : float, default 5e-4
         The stopping rule: the fit has converged ("stalled") when J decreased by less than this
@@ -203,7 +204,7 @@ class SEDS(LinearMixtureDS):
     whose field otherwise carries starts beside the demonstrations in at the floor.
     Components that fewer than ``MIN_RESPONSIBILITY_SHARE`` (1 %) of the training points
     belong to (summed responsibility) are dropped after the solve, and the solve continues on
-    the others (at least ``select_iter`` more iterations), which refits the points they held:
+    the others (up to ``max_iter`` more iterations), which refits the points they held:
     such a component is not pinned by the data, and its tail can own the space beside them
     (LASA Line: a component of 11 points beyond the demonstrations' starts held grid starts
     2–3 mm beside them at its margin). This applies to the MSE objective with K chosen by a
@@ -370,8 +371,8 @@ class SEDS(LinearMixtureDS):
                           reg: float, max_iter: int, n_iter: int, tol: float, tau: float = 1.0
                           ) -> tuple[SedsResult, FarField | None, int, np.ndarray | float]:
         """Drop the components that fewer than ``MIN_RESPONSIBILITY_SHARE`` of the points
-        belong to and continue the solve on the others (the rest of ``max_iter``, at least
-        ``select_iter`` iterations), so that the points they held are refitted. Returns the
+        belong to and continue the solve on the others (a new problem, K smaller: up to
+        ``max_iter`` more iterations), so that the points they held are refitted. Returns the
         result, the far field, the iterations so far and the kept components' margins."""
         n = E.shape[0]
         kept_result, kept_far, kept = drop_unused_components(
@@ -381,7 +382,7 @@ class SEDS(LinearMixtureDS):
             return result, far, n_iter, margins
         margins = margins if np.ndim(margins) == 0 else np.asarray(margins)[kept]
         more = solve_seds(E, V, kept_result.params, objective=objective, margin=margins,
-                          reg=reg, max_iter=max(max_iter - n_iter, self.select_iter), tol=tol,
+                          reg=reg, max_iter=max_iter, tol=tol,
                           far=kept_far, size_scale=self._size_scale(), temperature=tau,
                           stage=f"SEDS K={kept_result.params.n_components}")
         return more, kept_far, n_iter + more.n_iter, margins
