@@ -176,6 +176,10 @@ class SedsLayout:
         ε_k(Σ_k) = ε_k · (1 + s · tr Σ_k / d) (data scaled to unit RMS spread, so a component
         as wide as the data has tr Σ_k / d ≈ 1). A wide component must then contract
         faster: it cannot spread a slow field over the space around the data.
+    temperature : float, default 1
+        τ ≥ 1 of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) the MSE objective fits
+        the field with (the far field's included), the τ the model will be evaluated with
+        (:func:`stableds.ds.base.mixture_cache`); the likelihood does not use it.
     """
 
     n_components: int
@@ -185,6 +189,7 @@ class SedsLayout:
     reg: float
     far: FarField | None = None
     size_scale: float = 0.0
+    temperature: float = 1.0
 
     @property
     def margins(self) -> np.ndarray:
@@ -410,10 +415,11 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
         log_far = np.log(far.weight) + far.log_density(Xt)
         Y_far = -far.rate * Xt
     if layout.objective == "mse":
+        tau = float(layout.temperature)
         logw = log_pi[:, None] + logNx
         if far is not None:
             logw = np.vstack([logw, log_far[None]])
-        gamma_all, _ = _softmax_k(logw)
+        gamma_all, _ = _softmax_k(logw / tau)
         gamma = gamma_all[:K]
         F = np.einsum("kn,kdn->dn", gamma, Y)
         if far is not None:
@@ -422,7 +428,8 @@ def seds_objective(theta: np.ndarray, layout: SedsLayout, X: np.ndarray, X_dot: 
         J = 0.5 * float(np.sum(E * E)) / N
         r = E / N
         gA = (gamma[:, None, :] * r[None]) @ X
-        g = gamma * (np.einsum("kdn,dn->kn", Y, r) - np.einsum("dn,dn->n", r, F)[None, :])
+        # dJ/d(log π_k + log N_k) = dJ/dlogit_k / τ.
+        g = gamma * (np.einsum("kdn,dn->kn", Y, r) - np.einsum("dn,dn->n", r, F)[None, :]) / tau
     else:
         Rv = Vt[None] - Y
         logNv, zv, prec_v = gaussian_log_pdf_columns(Rv, np.linalg.cholesky(p["cond_cov"]))
@@ -501,19 +508,24 @@ def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
                       A=A_new, cond_cov=C)
 
 
-def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float
-                      ) -> np.ndarray:
-    """Per-component margins ε_k = base · max(1, ρ_k) from an EM fit on scaled data.
+def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float, *,
+                      inward: float | None = None) -> np.ndarray:
+    """Per-component margins ε_k = b_k · max(1, ρ_k) from an EM fit on scaled data.
 
     ρ_k = sqrt(‖μ_ẋ‖² + tr Σ_ẋ) / sqrt(‖μ_x‖² + tr Σ_x) is the component's own rate (RMS speed
     over RMS distance to the attractor of its points); on the scaled data (RMS velocity and
-    RMS spread 1) the whole set's rate is about 1.
+    RMS spread 1) the whole set's rate is about 1. b_k = ``base``, or with ``inward`` given,
+    b_k = base + (inward − base) · max(0, c_k), c_k = −μ_ẋᵀμ_x / (‖μ_ẋ‖ ‖μ_x‖) the cosine
+    between the component's mean velocity and the direction to the attractor: a component
+    whose data head for the target loses no direction accuracy by contracting faster, one
+    whose data move sideways or away keeps the lower floor.
 
     Parameters
     ----------
     joint_means : ndarray (K, 2d)       in the attractor frame, scaled
     joint_covs : ndarray (K, 2d, 2d)
     base : float                        the set-wide margin ε
+    inward : float, optional            the floor of components moving straight to x* (≥ base)
 
     Returns
     -------
@@ -524,14 +536,21 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
     tr_v = np.trace(joint_covs[:, d:, d:], axis1=1, axis2=2)
     dist = np.sqrt(np.sum(joint_means[:, :d] ** 2, axis=1) + tr)
     speed = np.sqrt(np.sum(joint_means[:, d:] ** 2, axis=1) + tr_v)
-    return base * np.maximum(1.0, speed / np.maximum(dist, 1e-12))
+    floor = np.full(len(joint_means), float(base))
+    if inward is not None:
+        mx, mv = joint_means[:, :d], joint_means[:, d:]
+        norm = np.linalg.norm(mx, axis=1) * np.linalg.norm(mv, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos = np.where(norm > 0, -np.einsum("kd,kd->k", mx, mv) / norm, 0.0)
+        floor = floor + (max(float(inward), float(base)) - base) * np.clip(cos, 0.0, 1.0)
+    return floor * np.maximum(1.0, speed / np.maximum(dist, 1e-12))
 
 
 # -- solver ---------------------------------------------------------------------------------
 def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective: str,
                margin: float | np.ndarray, reg: float, max_iter: int = 500,
                tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0,
-               stage: str = "SEDS") -> SedsResult:
+               temperature: float = 1.0, stage: str = "SEDS") -> SedsResult:
     """Minimize the SEDS objective from a feasible ``init`` by L-BFGS-B on :func:`pack_parameters`.
 
     Parameters
@@ -545,6 +564,8 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
         ε and δ of :class:`SedsLayout`.
     size_scale : float
         s of :class:`SedsLayout` (margins that grow with the component's size).
+    temperature : float
+        τ of :class:`SedsLayout` (the scheduling weights the MSE is measured with).
     far : FarField, optional
         A fixed extra component taken into account by the objective; ``result.params`` holds
         the learned components only (priors summing to 1 − far.weight), see
@@ -567,7 +588,7 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     """
     K, d = init.weights.shape[0], X.shape[1]
     margin = float(margin) if np.ndim(margin) == 0 else tuple(float(m) for m in margin)
-    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale)
+    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale, float(temperature))
     theta0 = pack_parameters(init, layout)
     C = init.cond_cov
 
@@ -640,11 +661,12 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
 
 def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | None, *,
                            min_responsibility: float
-                           ) -> tuple[SedsResult, FarField | None, int]:
+                           ) -> tuple[SedsResult, FarField | None, np.ndarray]:
     """Remove learned components that (almost) no training point belongs to.
 
-    Such a component does not change the fit (the data never see it) but may still own a
-    region off the data, where its field can be arbitrarily slow. Every remaining prior, the
+    Such a component barely changes the fit (the data hardly see it) but may still own a
+    region off or beside the data, where its field can be arbitrarily slow. Every remaining
+    prior, the
     far field's included, is divided by 1 − π_dropped: the ratios between the remaining
     components, and so their share of each point, are unchanged; a point's field changes
     only by the dropped components' share of it (summed over the data: below
@@ -661,7 +683,8 @@ def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | No
     -------
     result : SedsResult         with the kept components (at least one)
     far : FarField or None      with its weight rescaled
-    n_dropped : int
+    kept : ndarray (K,) of bool
+        Which learned components were kept (all True when none was dropped).
     """
     p = result.params
     Xt = np.ascontiguousarray(X.T)
@@ -673,14 +696,13 @@ def drop_unused_components(result: SedsResult, X: np.ndarray, far: FarField | No
     gamma, _ = _softmax_k(logw)
     keep = gamma[:p.n_components].sum(axis=1) >= min_responsibility
     if keep.all() or not keep.any():
-        return result, far, 0
+        return result, far, np.ones(p.n_components, dtype=bool)
     scale = 1.0 / (1.0 - float(p.weights[~keep].sum()))
     params = SedsParams(weights=p.weights[keep] * scale, means=p.means[keep],
                         cov_x=p.cov_x[keep], A=p.A[keep], cond_cov=p.cond_cov[keep])
     if far is not None:
         far = replace(far, weight=far.weight * scale)
-    return (replace(result, params=params, margins=result.margins[keep]), far,
-            int(np.sum(~keep)))
+    return replace(result, params=params, margins=result.margins[keep]), far, keep
 
 
 def with_far_field(params: SedsParams, far: FarField | None) -> SedsParams:
