@@ -1268,6 +1268,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
                      off_data: OffDataField | None = None, *,
                      temperature: float = 1.0) -> None:
         self.temperature_ = float(temperature)
+        # fit sets the demonstrations' unit first; a mixture built by hand has none known
+        self.__dict__.setdefault("length_unit_", None)
         if "off_data_points_" in self._state_attributes:
             d = np.shape(attractor)[0]
             self.off_data_points_ = (np.zeros((0, d)) if off_data is None

@@ -58,9 +58,12 @@ def _figure(**kw: Any):
 
 
 def _unit(unit: str | None, demos: Any = None) -> str | None:
-    """``unit``, else the length unit of the named dataset ``demos`` comes from."""
+    """``unit``, else the demonstrations' own length unit (given with a file), else that
+    of the named dataset ``demos`` comes from."""
     if unit is not None or demos is None:
         return unit
+    if getattr(demos, "length_unit", None) is not None:
+        return demos.length_unit
     from ..data import length_unit
 
     return length_unit(getattr(demos, "name", None))

@@ -54,7 +54,7 @@ Onset and release of the windows. A Force, Hold or Wrench switched on and off in
 step steps the desired velocity (or the applied force), and the controller, which tracks
 q̇_d with q̈_d its backward difference, passes the step on: the end effector's jerk at the
 window's edges grows as 1/dt² (figures in ``benchmarks/README.md``, "Measured loop and the
-``--perturb`` kinds"). On an arm each window's effect is therefore
+perturbation kinds"). On an arm each window's effect is therefore
 weighted by w(t) (:func:`onset_weight`): the minimum-jerk step 10r³ − 15r⁴ + 6r⁵ (Flash &
 Hogan, "The coordination of arm movements: an experimentally confirmed mathematical model",
 J. Neuroscience 1985; zero velocity and acceleration at both ends) over the first and the last
