@@ -1242,10 +1242,7 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
                                  f"of {', '.join(LENGTH_UNITS)}; got {unit!r}. The file was "
                                  "edited or is corrupted.")
         if "off_data_points_" in self._state_attributes:
-            self._check_off_data_state(d)
-
-    def _check_off_data_state(self, d: int) -> None:
-        check_off_data_state(self, d)
+            check_off_data_state(self, d)
 
     @property
     def off_data_field_(self) -> OffDataField | None:

@@ -242,11 +242,10 @@ def kernel_sums(X: np.ndarray, index: KernelSumIndex) -> np.ndarray:
     n, d = X.shape
     grid = index.grid
     if grid is None or n < BATCH_GRID_MIN:
-        sq = (np.sum(X * X, axis=1)[:, None] - 2.0 * (X @ index.points.T)
-              + np.sum(index.points ** 2, axis=1))
-        sq = np.maximum(sq, 0.0, out=sq)
-        sq *= -index.inv
-        return truncated_terms(sq, index).sum(axis=1)
+        # the exponents from the index's rows, as in kernel_sum_one (‖p_m‖² is not recomputed)
+        z = np.column_stack([X, np.einsum("ij,ij->i", X, X), np.ones(n)]) @ index.rows.T
+        np.minimum(z, 0.0, out=z)
+        return truncated_terms(z, index).sum(axis=1)
     keys = grid.cell_keys(X).ravel()
     pos = np.minimum(np.searchsorted(grid.keys, keys), len(grid.keys) - 1)
     hit = grid.keys[pos] == keys
