@@ -43,3 +43,19 @@ def _fit_small_pose_model(**settings):
         model = PoseDS(position_learner=LPVDS(**part), orientation_learner=LPVDS(**part),
                        coupling=coupling).fit(demos)
     return model, demos
+
+
+@pytest.fixture
+def sweeps_wait_for_cancel(monkeypatch):
+    """Hold a studio fit at its second clustering sweep until its job is cancelled (30 s at
+    most), so a cancel test does not race a sampler that finishes its 40 sweeps in a second."""
+    from stableds.app.studio import fitting
+
+    emit = fitting._SweepHandler.emit
+
+    def emit_then_wait(self, record):
+        emit(self, record)
+        if getattr(record, "iteration", 0) >= 2:
+            self.job.cancelled.wait(timeout=30)
+
+    monkeypatch.setattr(fitting._SweepHandler, "emit", emit_then_wait)

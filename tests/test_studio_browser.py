@@ -340,7 +340,7 @@ def test_own_page_downloads_the_model_with_its_cookie(page, tmp_path):
     assert type(model).__name__ == "GMRDS"
 
 
-def test_cancel_a_fit_from_the_page(page, studio_server):
+def test_cancel_a_fit_from_the_page(page, studio_server, sweeps_wait_for_cancel):
     """Cancel (DELETE /api/job/<id> from the page itself) stops a DAMM fit between sweeps;
     the next fit then runs."""
     pg = page
@@ -359,4 +359,4 @@ def test_cancel_a_fit_from_the_page(page, studio_server):
     job = studio.job(pg.evaluate("window.studio.jobId"))
     assert job.state == "cancelled"
     fit_on_page(pg, "gmr", k="2")
-    assert job.progress["iteration"] < job.progress["n_iter"]
+    assert job.progress["iteration"] <= 2 < job.progress["n_iter"]

@@ -580,7 +580,7 @@ def test_cancel_a_queued_fit(app, page):
     assert len(studio._models._models) == 0
 
 
-def test_cancel_during_clustering_stops_at_the_next_sweep(app, page):
+def test_cancel_during_clustering_stops_at_the_next_sweep(app, page, sweeps_wait_for_cancel):
     """DAMM reports every sweep; a cancelled fit stops at the next one (of 40)."""
     studio = app.config["STUDIO"]
     data = page.get("/api/dataset?spec=builtin:sshape2d").json
@@ -593,7 +593,7 @@ def test_cancel_during_clustering_stops_at_the_next_sweep(app, page):
     wait_until(lambda: not job.busy)
     snap = page.get(f"/api/job/{job.id}").json
     assert snap["state"] == "cancelled" and "result" not in snap
-    assert job.progress["iteration"] < job.progress["n_iter"] == 40
+    assert job.progress["iteration"] <= 2 < job.progress["n_iter"] == 40
     assert len(studio._models._models) == 0
 
 
