@@ -245,6 +245,38 @@ def test_pcgmm_tables_follow_links_through_moves():
         tab.relink(0, 1)
 
 
+def test_pcgmm_compact_keeps_partition_and_conditional():
+    """Renumbering the slots changes neither the tables' statistics nor any conditional."""
+    rng = np.random.default_rng(4)
+    X, V = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    Wa = pc_similarity(X, V, 0.5) + 2.0 * np.eye(30)
+    tab = _Tables(X, default_niw_prior(X, kappa0=1.0), np.arange(30))  # 30 singletons
+    for i in range(0, 28, 2):  # merge pairs, leaving free slots below the used ones
+        tab.conditional(i, Wa[i])
+        tab.relink(i, i + 1)
+    assert tab.top == 30 and tab.n_tables == 16
+    before = [tab.conditional(i, Wa[i]) for i in range(30)]
+    tab.compact()
+    assert tab.top == tab.n_tables == 16
+    _check_tables(tab, X)
+    for i in range(30):
+        w = tab.conditional(i, Wa[i])
+        np.testing.assert_allclose(w / w.sum(), before[i] / before[i].sum(), rtol=1e-10)
+    tab.conditional(0, Wa[0])
+    tab.relink(0, 5)  # moves keep working after the renumbering
+    _check_tables(tab, X)
+
+
+def test_pcgmm_init_option():
+    X, V, _ = _segments(n=40, seed=2)
+    with pytest.raises(ValueError, match="init must be one of 'singletons', 'prior'; got 'x'"):
+        PCGMM(init="x").fit(X, V)
+    seen = []
+    PCGMM(init="singletons", n_iter=1, subsample=1,
+          callback=lambda it, n, k: seen.append(k)).fit(X, V)
+    assert PCGMM().init == "singletons" and seen[0] < len(X)
+
+
 def _joint(X, W, alpha, prior, links):
     comp = _components(links)
     cnt, s1, s2 = sufficient_statistics(X, comp, int(comp.max()) + 1)
@@ -276,20 +308,22 @@ def _canonical(labels: np.ndarray) -> tuple:
     return tuple(first.setdefault(int(v), len(first)) for v in labels)
 
 
-def test_pcgmm_chain_equals_brute_force_gibbs_on_the_same_seed():
+@pytest.mark.parametrize(("init", "data_seed"), [("singletons", 5), ("prior", 3)])
+def test_pcgmm_chain_equals_brute_force_gibbs_on_the_same_seed(init, data_seed):
     """The cached, lazily-updated sampler draws the same chain as collapsed Gibbs written
     out by brute force (joint probability of every candidate link), from the same stream."""
-    X, V, _ = _segments(7, seed=3)
+    X, V, _ = _segments(7, seed=data_seed)
     n, alpha, n_iter = len(X), 2.0, 3
     W = pc_similarity(X, V, default_length_scale(X))
     prior = default_niw_prior(X, kappa0=1.0)
-    labels, lp = _gibbs(X, W, alpha, prior, n_iter, np.random.default_rng(7), None)
+    labels, lp = _gibbs(X, W, alpha, prior, n_iter, np.random.default_rng(7), None, init)
 
     rng = np.random.default_rng(7)
     Wa = W + alpha * np.eye(n)
     cum = np.cumsum(Wa, axis=1)
-    links = np.array([min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1],
-                                              side="right")), n - 1) for i in range(n)])
+    links = np.arange(n) if init == "singletons" else np.array(
+        [min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1], side="right")), n - 1)
+         for i in range(n)])
     best = (-np.inf, None)
     for _ in range(n_iter):
         for i in rng.permutation(n):

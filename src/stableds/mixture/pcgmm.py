@@ -24,9 +24,11 @@ Settings as published (the authors' phys-gmm and ds-opt code): α = 2; NIW with 
 (:func:`default_length_scale`, sensitivity 2); 20 sweeps; the returned partition is the
 visited state of highest joint probability; singleton tables dissolved. The authors' LPV-DS
 demo fits on every 2nd point when there are more than 500 (``subsample="auto"``). The chain
-starts from a draw of the prior instead of the authors' all-singletons state (a valid start
-with far fewer tables, hence faster sweeps). No table-split move is added: the link moves
-already split and merge whole subtrees.
+starts, as the authors' does, with every customer at a table of its own (``init="singletons"``);
+``init="prior"`` starts from a draw of the dd-CRP prior instead (far fewer tables: in 20 sweeps
+that chain stays in a state of lower joint probability with fewer tables; figures in
+benchmarks/README.md). No table-split move is added: the link moves already split and merge
+whole subtrees.
 
 Known property of the published model: two flows that overlap in position but run in opposite
 directions are merged, because a single cross link (Δ ≈ 1 + cos 180° ≈ 0 but > 0) joins two
@@ -41,7 +43,9 @@ tested against it written out by brute force): every table keeps flat sufficient
 vectorized evaluation with tabulated count terms and a closed-form log-det (d ≤ 3); a
 customer nobody links to leaves alone (its L tabulated), otherwise S is found by walking the
 in-links from i; and removing c_i is only evaluated: the tables change only when the new link
-changes the partition (rare once the chain has settled; figures in benchmarks/README.md).
+changes the partition (rare once the chain has settled; figures in benchmarks/README.md);
+slots are renumbered when merges leave most of them free, so a step costs O(K), not O(N), from
+the all-singletons start.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ from typing import Any
 import numpy as np
 from scipy.special import gammaln
 
-from .._validation import check_positive_float, check_positive_int
+from .._validation import check_option, check_positive_float, check_positive_int
 from ..math.gaussian import log_responsibilities
 from ._bnp import BayesianMixture
 from ._niw import (
@@ -65,6 +69,9 @@ from ._niw import (
 from .consistency import unit_directions
 
 __all__ = ["PCGMM", "pc_similarity", "default_length_scale"]
+
+#: First states of the Gibbs chain (``PCGMM(init=)``).
+GIBBS_STARTS = ("singletons", "prior")
 
 
 def default_length_scale(X: np.ndarray, sensitivity: float = 2.0) -> float:
@@ -213,6 +220,7 @@ class _Tables:
         self.active = np.zeros(n, dtype=bool)
         self.active[:K] = True
         self.top = K
+        self.n_tables = K
         self._members: dict[int, np.ndarray] = {}  # slot -> sorted customers, while unchanged
         self._plan: tuple | None = None
 
@@ -330,6 +338,7 @@ class _Tables:
             u = int(self.active.argmin())  # S becomes a table of its own
             self.top = max(self.top, u + 1)
             self.active[u] = True
+            self.n_tables += 1
             self.table[i if comp is None else comp] = u
             self.stat[u] = sS
             self.lml[u] = LS
@@ -347,6 +356,7 @@ class _Tables:
         else:
             self.table[self._members_of(t)] = b
             self.active[t] = False
+            self.n_tables -= 1
             self.stat[t] = 0.0
             self.lml[t] = 0.0
             while self.top > 1 and not self.active[self.top - 1]:
@@ -356,6 +366,28 @@ class _Tables:
 
     def log_likelihood(self) -> float:
         return float(self.lml[self.active].sum())
+
+    def compact(self) -> None:
+        """Renumber the used slots 0..K−1 (same partition, same statistics).
+
+        A step costs one row per slot below ``top``; merges free slots anywhere, so from the
+        all-singletons start ``top`` would stay near N while K falls to a few tens.
+        """
+        if self.top <= self.n_tables:
+            return
+        used = np.flatnonzero(self.active[:self.top])
+        K = len(used)
+        remap = np.empty(self.top, dtype=self.table.dtype)
+        remap[used] = np.arange(K)
+        self.table = remap[self.table]
+        self.stat[:K] = self.stat[used]
+        self.stat[K:self.top] = 0.0
+        self.lml[:K] = self.lml[used]
+        self.lml[K:self.top] = 0.0
+        self.active[:K] = True
+        self.active[K:self.top] = False
+        self.top = K
+        self._members.clear()
 
 
 def _components(links: np.ndarray) -> np.ndarray:
@@ -437,6 +469,9 @@ class PCGMM(BayesianMixture):
         mixture's responsibility argmax weighed by direction agreement.
     direction_gate : bool
         Set Δ_ij = 0 for velocities more than 90° apart (not in the paper; off by default).
+    init : {"singletons", "prior"}
+        The chain's first state: every point at its own table (the authors' start, c_i = i),
+        or a draw of the dd-CRP prior.
     kappa0, nu0 : float
         NIW prior: κ0 (default 1) and ν0 (default None → d, the authors' value).
     psi_fraction : float
@@ -471,7 +506,8 @@ class PCGMM(BayesianMixture):
 
     def __init__(self, *, alpha: float = 2.0, length_scale: float | str = "auto",
                  l_sensitivity: float = 2.0, n_iter: int = 20, subsample: int | str = "auto",
-                 direction_gate: bool = False, kappa0: float = 1.0, nu0: float | None = None,
+                 direction_gate: bool = False, init: str = "singletons", kappa0: float = 1.0,
+                 nu0: float | None = None,
                  psi_fraction: float = 1.0, min_weight: float = 0.0, reg_covar: float = 1e-6,
                  random_state: Any = 0, callback: Callable[[int, int, int], Any] | None = None
                  ) -> None:
@@ -483,6 +519,7 @@ class PCGMM(BayesianMixture):
         self.n_iter = n_iter
         self.subsample = subsample
         self.direction_gate = direction_gate
+        self.init = init
 
     def fit(self, X: Any, X_dot: Any) -> PCGMM:
         """Cluster positions ``X`` (N, d) using velocities ``X_dot`` (N, d).
@@ -498,6 +535,7 @@ class PCGMM(BayesianMixture):
         c = self._check(X, X_dot)
         X, V, rng = c.X, c.V, c.rng
         n_iter = check_positive_int(self.n_iter, "n_iter")
+        init = check_option(self.init, "init", GIBBS_STARTS)
         step = _subsample_step(self.subsample, len(X))
         if isinstance(self.length_scale, str):
             if self.length_scale != "auto":
@@ -513,7 +551,7 @@ class PCGMM(BayesianMixture):
             rate = default_length_scale(Xs, sens)
         prior = self._pc_prior(Xs)
         W = pc_similarity(Xs, Vs, rate, direction_gate=bool(self.direction_gate))
-        labels_s, log_post = _gibbs(Xs, W, c.alpha, prior, n_iter, rng, self.callback)
+        labels_s, log_post = _gibbs(Xs, W, c.alpha, prior, n_iter, rng, self.callback, init)
         labels_s = _dissolve_small(Xs, Vs, labels_s, prior, c.min_weight)
         K = int(labels_s.max()) + 1
         cnt, s1, s2 = sufficient_statistics(Xs, labels_s, K)
@@ -576,25 +614,30 @@ def link_conditional(tables: _Tables, Wa: np.ndarray, i: int) -> np.ndarray:
 
 
 def _gibbs(X: np.ndarray, W: np.ndarray, alpha: float, prior: NIWPrior, n_iter: int,
-           rng: np.random.Generator, callback: Callable[[int, int, int], Any] | None
-           ) -> tuple[np.ndarray, float]:
+           rng: np.random.Generator, callback: Callable[[int, int, int], Any] | None,
+           init: str = "singletons") -> tuple[np.ndarray, float]:
     """Collapsed Gibbs over the links c_i; labels of the visited state of highest joint.
 
-    The chain starts from a draw of the dd-CRP prior (the authors start from c_i = i; both are
-    valid initial states, the prior draw starts with far fewer tables and so sweeps faster).
+    ``init``: "singletons" starts from c_i = i (the authors' start), "prior" from a draw of
+    the dd-CRP prior.
     """
     n = len(X)
     Wa = W.copy()
     Wa[np.diag_indices(n)] += alpha
-    cum = np.cumsum(Wa, axis=1)
-    links = np.array([min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1], side="right")),
-                          n - 1) for i in range(n)])
-    del cum
+    if init == "singletons":
+        links = np.arange(n)
+    else:
+        cum = np.cumsum(Wa, axis=1)
+        links = np.array([min(int(np.searchsorted(cum[i], rng.random() * cum[i, -1],
+                                                  side="right")), n - 1) for i in range(n)])
+        del cum
     tables = _Tables(X, prior, links)
     totals = W.sum(axis=1) + alpha
     best_lp, best_labels = -np.inf, tables.table.copy()
     for sweep in range(1, n_iter + 1):
-        for i in rng.permutation(n):
+        for step, i in enumerate(rng.permutation(n)):
+            if step % 32 == 0 and tables.top > 2 * tables.n_tables + 16:
+                tables.compact()
             cw = tables.conditional(i, Wa[i]).cumsum()
             j = min(int(cw.searchsorted(rng.random() * cw[-1], side="right")), n - 1)
             tables.relink(i, j)
