@@ -13,6 +13,8 @@ restarts on the spread can be measured; ``--criterion`` / ``--k-max`` set ``n_co
     OMP_NUM_THREADS=1 python benchmarks/k_spread.py --datasets builtin:spiral2d --n-init 1
     OMP_NUM_THREADS=1 python benchmarks/k_spread.py --criterion heldout --seeds 1 \
         --datasets lasa:all
+    OMP_NUM_THREADS=1 python benchmarks/k_spread.py \
+        --datasets builtin:spiral2d,builtin:sshape2d,builtin:thesis3d,lasa:all
 """
 
 from __future__ import annotations
