@@ -69,10 +69,18 @@ MIN_RESPONSIBILITY_SHARE = 0.01
 #: ``margin="auto"``: κ of the rate floor λ₀ = κ / T (:func:`~stableds.ds.base.duration_margin`,
 #: T the longest demonstration's duration) per objective. For MSE lower than LPV-DS'
 #: ``RATE_PER_DURATION`` = 0.3, since the floor binds on every component whose data move
-#: sideways or away from the target, at a cost in velocity accuracy; the likelihood, which
-#: does not see the field, keeps 0.3 (at 0.1 its grid starts on LASA BendedLine's outward
-#: stroke no longer arrive; ``benchmarks/README.md``, "Time to target (issue 14)") ...
-SEDS_RATE_PER_DURATION = {"mse": 0.1, "likelihood": 0.3}
+#: sideways or away from the target, at a cost in velocity accuracy. Its value: halved from
+#: the fourth session's 0.1 while every grid start of the development shapes and of the
+#: RoboTasks recordings still arrives within 3 T (at 0.05 the slowest, LASA Sharpc, takes
+#: 2.7 T: a component moving sideways carries it in at the floor; below 0.05 the velocity
+#: error no longer falls, BendedLine ė 0.303 → 0.298 at 0.03). The floor binds only on the
+#: sideways and outward components' own neighbourhood: the components that head for the
+#: target, or sit where the demos start at rest, have their own higher floor
+#: (``SEDS_INWARD_RATE_PER_DURATION``), and starts away from the data are carried by the
+#: off-data field. The likelihood, which does not see the field, keeps 0.3 (at 0.1 its grid
+#: starts on LASA BendedLine's outward stroke no longer arrive; ``benchmarks/README.md``,
+#: "Time to target (issue 14)") ...
+SEDS_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.3}
 #: ... and the floor of components whose data head straight for the target (see
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
@@ -108,7 +116,7 @@ class SEDS(LinearMixtureDS):
     margin : float or "auto", default "auto"
         Stability margin in the data's units (1/time): every A_k + A_kᵀ ⪯ −ε I. ``"auto"``
         uses ε = max(``AUTO_MARGIN[objective]`` · RMS(ẋ) / RMS-spread(x), κ / T), T the longest
-        demo duration and κ = ``SEDS_RATE_PER_DURATION[objective]`` (0.1 for MSE, 0.3 for
+        demo duration and κ = ``SEDS_RATE_PER_DURATION[objective]`` (0.05 for MSE, 0.3 for
         the likelihood; :func:`~stableds.ds.base.duration_margin`), a guaranteed rate of at
         least κ / T,
         raised per component (see Notes); a float gives every component that margin.
