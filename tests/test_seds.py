@@ -235,7 +235,7 @@ def test_bic_lets_k_grow_only_where_it_helps():
     wave = SEDS(n_components="bic", k_range=(1, 6), random_state=0).fit(_wave_demos())
     chosen = min(wave.bic_scores_, key=wave.bic_scores_.get)
     # Components no training point belongs to are dropped after the solve. (Two linear
-    # systems suffice for the wave since the MSE floor is 0.1 / T; it took 3 at 0.3 / T.)
+    # systems suffice for the wave at the MSE floor of 0.1 / T or less; it took 3 at 0.3 / T.)
     assert 2 <= wave.n_components_ <= chosen
     assert wave.bic_scores_[wave.n_components_] < wave.bic_scores_[1]
     # One linear DS plus 5 % velocity noise: extra components only fit noise.
