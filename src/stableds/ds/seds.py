@@ -72,7 +72,7 @@ MIN_RESPONSIBILITY_SHARE = 0.01
 #: sideways or away from the target, at a cost in velocity accuracy. Its value: halved from
 #: the fourth session's 0.1 while every grid start of the development shapes and of the
 #: RoboTasks recordings still arrives within 3 T (at 0.05 the slowest, LASA Sharpc, takes
-#: 2.7 T: a component moving sideways carries it in at the floor; below 0.05 the velocity
+#: 2.8 T: a component moving sideways carries it in at the floor; below 0.05 the velocity
 #: error no longer falls, BendedLine ė 0.303 → 0.298 at 0.03). The floor binds only on the
 #: sideways and outward components' own neighbourhood: the components that head for the
 #: target, or sit where the demos start at rest, have their own higher floor
