@@ -58,12 +58,23 @@ def _timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def clustering_section(shapes: list[str]) -> list[str]:
-    methods = {
+CLUSTERING_METHODS = ("pcgmm", "damm", "gmm-bic")
+
+
+def clustering_section(shapes: list[str], which: list[str] | None = None,
+                       k_max: int | None = None) -> list[str]:
+    """Per-shape table of ``which`` (default all of :data:`CLUSTERING_METHODS`).
+
+    ``k_max`` caps EM + BIC's sweep (None: ``fit_gmm``'s default); its restarts are LPVDS's
+    (``n_init=4``), so K is the one ``LPVDS(k_max=k_max)`` schedules with.
+    """
+    gmm_kw = {"n_init": 4} if k_max is None else {"n_init": 4, "k_max": k_max}
+    every = {
         "pcgmm": lambda X, V: PCGMM(random_state=0).fit(X, V).labels_,
         "damm": lambda X, V: DAMM(random_state=0).fit(X, V).labels_,
-        "gmm-bic": lambda X, V: fit_gmm(X, random_state=0).labels,
+        "gmm-bic": lambda X, V: fit_gmm(X, random_state=0, **gmm_kw).labels,
     }
+    methods = {m: every[m] for m in (which or CLUSTERING_METHODS)}
     rows = []
     for name in shapes:
         X, V = _lasa_xy(name)
@@ -184,13 +195,23 @@ def main() -> None:
     parser.add_argument("--shapes", default="all", help="comma-separated LASA names or 'all'")
     parser.add_argument("--sizes", default="1000,10000,100000")
     parser.add_argument("--clusterings", default="gmm,pcgmm,damm")
+    parser.add_argument("--methods", default=",".join(CLUSTERING_METHODS),
+                        help="clustering section: comma-separated subset of "
+                             + ",".join(CLUSTERING_METHODS))
+    parser.add_argument("--k-max", type=int, default=None,
+                        help="clustering section: EM + BIC's cap (default fit_gmm's)")
     parser.add_argument("--out", default=None, help="also write the tables (markdown) here")
     args = parser.parse_args()
+    unknown = sorted(set(args.methods.split(",")) - set(CLUSTERING_METHODS))
+    if unknown:
+        parser.error(f"--methods: unknown {', '.join(unknown)}; choose from "
+                     f"{', '.join(CLUSTERING_METHODS)}")
     names = _lasa_names()
     shapes = names if args.shapes == "all" else args.shapes.split(",")
     out: list[str] = []
     if args.section in ("all", "clustering"):
-        out += ["## Clustering per LASA shape", ""] + clustering_section(shapes) + [""]
+        out += ["## Clustering per LASA shape", ""] + clustering_section(
+            shapes, args.methods.split(","), args.k_max) + [""]
     if args.section in ("all", "scaling"):
         sizes = [int(s) for s in args.sizes.split(",")]
         out += ["## DAMM scaling, synthetic 3-D", ""] + scaling_section(sizes) + [""]

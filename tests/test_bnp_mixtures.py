@@ -497,3 +497,51 @@ def test_damm_merge_straight_joins_collinear_pieces_only():
         assert len(np.unique(out[300 * k:300 * (k + 1)])) == 1
     assert len(np.unique(merge_straight(X, U, moving.astype(float), labels, prior,
                                         max_angle=np.deg2rad(10), tolerance=0.0))) == 9
+
+
+# ------------------------------------------------- DAMM covariance shrinkage (issue 16, gen)
+def test_shrink_to_isotropic_keeps_trace_and_eigenvectors_and_moves_eigenvalues_to_mean():
+    from stableds.math.spd import shrink_to_isotropic
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 3, 3))
+    C = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(3)
+    w, Q = np.linalg.eigh(C)
+    for s in (0.0, 0.3, 1.0):
+        S = shrink_to_isotropic(C, s)
+        assert is_spd(S)
+        np.testing.assert_allclose(np.trace(S, axis1=1, axis2=2), np.trace(C, axis1=1, axis2=2))
+        # Same eigenvectors, eigenvalues a fraction s of the way to their mean.
+        target = (1 - s) * w + s * w.mean(1, keepdims=True)
+        np.testing.assert_allclose(np.einsum("kji,kjl,kli->ki", Q, S, Q), target, atol=1e-10)
+    np.testing.assert_allclose(shrink_to_isotropic(C, 0.0), C)
+
+
+def test_shrinkage_gives_a_point_beside_a_long_component_to_that_component():
+    # The failure it fixes: beside a long thin component the tails fall off so fast across it
+    # that a small round neighbour owns the point; shrunk, the long one does.
+    from stableds.math.gaussian import gaussian_log_pdf
+    from stableds.math.spd import shrink_to_isotropic
+
+    means = np.array([[0.0, 0.0], [6.0, 0.0]])
+    covs = np.array([np.diag([25.0, 0.04]), np.eye(2)])
+    x = np.array([[2.0, 1.5]])
+    assert np.argmax(gaussian_log_pdf(x, means, covs)) == 1
+    assert np.argmax(gaussian_log_pdf(x, means, shrink_to_isotropic(covs, 0.5))) == 0
+
+
+def test_damm_covariance_shrinkage_changes_only_the_covariances():
+    from stableds.math.spd import shrink_to_isotropic
+
+    X, V, _ = _segments(n=80)
+    raw = DAMM(covariance_shrinkage=0.0, random_state=0).fit(X, V)
+    half = DAMM(random_state=0).fit(X, V)  # default 0.5
+    np.testing.assert_array_equal(raw.labels_, half.labels_)
+    np.testing.assert_allclose(raw.means_, half.means_)
+    np.testing.assert_allclose(half.covariances_, shrink_to_isotropic(raw.covariances_, 0.5))
+    ev = np.linalg.eigvalsh(half.covariances_)
+    ev0 = np.linalg.eigvalsh(raw.covariances_)
+    assert np.all(ev[:, -1] / ev[:, 0] < ev0[:, -1] / ev0[:, 0])  # rounder, every component
+    for bad in (1.5, -0.1):
+        with pytest.raises(ValueError, match="covariance_shrinkage"):
+            DAMM(covariance_shrinkage=bad).fit(X, V)

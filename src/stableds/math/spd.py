@@ -36,3 +36,17 @@ def regularize_covariances(covariances: np.ndarray, reg: float) -> np.ndarray:
     """Symmetrize and add ``reg`` to the diagonal of each (K, d, d) covariance."""
     cov = symmetrize(np.asarray(covariances, dtype=float))
     return cov + reg * np.eye(cov.shape[-1])
+
+
+def shrink_to_isotropic(covariances: np.ndarray, shrinkage: float) -> np.ndarray:
+    """(1 − s) Σ_k + s (tr Σ_k / d) I for every (K, d, d) covariance.
+
+    The shrinkage target of Ledoit & Wolf (2004), "A well-conditioned estimator for
+    large-dimensional covariance matrices": each matrix keeps its trace (total variance) and
+    its eigenvectors while its eigenvalues move a fraction ``shrinkage`` = s ∈ [0, 1] of the
+    way to their mean (s = 0: unchanged; s = 1: the sphere of the same trace). SPD in, SPD out.
+    """
+    cov = symmetrize(np.asarray(covariances, dtype=float))
+    d = cov.shape[-1]
+    iso = np.trace(cov, axis1=-2, axis2=-1)[..., None, None] / d * np.eye(d)
+    return (1.0 - shrinkage) * cov + shrinkage * iso

@@ -66,6 +66,7 @@ from scipy.special import gammaln, logsumexp
 
 from .._validation import check_positive_float, check_positive_int
 from ..math.gaussian import gaussian_log_pdf
+from ..math.spd import shrink_to_isotropic
 from ._bnp import BayesianMixture
 from ._niw import (
     NIWPrior,
@@ -236,6 +237,19 @@ class DAMM(BayesianMixture):
         of log-likelihood, closest pair first (:func:`merge_straight`); None: no merge step.
     merge_tolerance : float
         Per-point log-likelihood loss allowed by the merge step.
+    covariance_shrinkage : float
+        Fraction s ∈ [0, 1] by which the returned position covariances are shrunk towards the
+        sphere of the same trace, (1 − s) Σ_k + s (tr Σ_k / d) I
+        (:func:`stableds.math.spd.shrink_to_isotropic`); 0 keeps the posterior covariances.
+        The sampler's labels are unchanged: the shrinkage shapes only the position-only
+        responsibilities γ_k(x) that schedule an LPV-DS. DAMM's labels come from positions
+        *and* directions, so a component can be long and thin along a stroke; its tails then
+        fall off so fast across the stroke that a point beside the demonstrations (a new
+        demonstration, a perturbed start) is owned by whichever component is roundest there,
+        often a small one whose A_k only a few points determine (see the DAMM section of
+        ``benchmarks/README.md``). The default 0.5 keeps the training-demo accuracy; the
+        peer implementation (Sun et al.'s ``damm``) applies a similar fixed shrink (0.7,
+        with a 1.5× inflation) to its output covariances.
     reg_covar : float
         Added to each covariance diagonal, relative to the mean data variance.
     random_state : None, int or numpy Generator
@@ -263,7 +277,8 @@ class DAMM(BayesianMixture):
                  direction_std: float = 0.2, direction_strength: float = 2.0,
                  n_init_components: int = 8, split_burn_in: int = 3, min_weight: float = 0.01,
                  merge_angle: float | None = None, merge_tolerance: float = 1.0,
-                 reg_covar: float = 1e-6, random_state: Any = 0,
+                 covariance_shrinkage: float = 0.5, reg_covar: float = 1e-6,
+                 random_state: Any = 0,
                  callback: Callable[[int, int, int], Any] | None = None) -> None:
         super().__init__(alpha=alpha, kappa0=kappa0, nu0=nu0, psi_fraction=psi_fraction,
                          min_weight=min_weight, reg_covar=reg_covar, random_state=random_state,
@@ -276,6 +291,7 @@ class DAMM(BayesianMixture):
         self.split_burn_in = split_burn_in
         self.merge_angle = merge_angle
         self.merge_tolerance = merge_tolerance
+        self.covariance_shrinkage = covariance_shrinkage
 
     def fit(self, X: Any, X_dot: Any) -> DAMM:
         """Cluster positions ``X`` (N, d) jointly with the directions of ``X_dot`` (N, d).
@@ -298,6 +314,11 @@ class DAMM(BayesianMixture):
         s0 = check_positive_float(self.direction_std, "direction_std")
         a0 = check_positive_float(self.direction_strength, "direction_strength")
         k0 = check_positive_int(self.n_init_components, "n_init_components")
+        shrink = check_positive_float(self.covariance_shrinkage, "covariance_shrinkage",
+                                      allow_zero=True)
+        if shrink > 1.0:
+            raise ValueError(f"covariance_shrinkage must be in [0, 1]; got {shrink!r}. Use 0 "
+                             "to keep the posterior covariances, 1 for spheres.")
         sampler = _Sampler(X, V, alpha=c.alpha, tau=tau, a0=a0, b0=a0 * s0 ** 2,
                            prior=self._niw_prior(X), min_weight=c.min_weight)
         z, log_post = sampler.run(k0, n_iter, burn, rng, self.callback)
@@ -312,7 +333,8 @@ class DAMM(BayesianMixture):
         means, covs = niw_posterior_covariance(cnt, s1, s2, sampler.prior)
         M, _, m, ssq = sampler._dir_stats(z, K)
         raw = np.bincount(z, minlength=K).astype(float)
-        self._set_mixture(V, raw / raw.sum(), means, self._regularized(X, covs), z,
+        covs = shrink_to_isotropic(self._regularized(X, covs), shrink)
+        self._set_mixture(V, raw / raw.sum(), means, covs, z,
                           n_iter=n_iter, log_posterior=log_post)
         self.directions_ = M
         self.direction_variances_ = sampler.posterior_sigma2(m, ssq)
