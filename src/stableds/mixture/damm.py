@@ -247,9 +247,10 @@ class DAMM(BayesianMixture):
         fall off so fast across the stroke that a point beside the demonstrations (a new
         demonstration, a perturbed start) is owned by whichever component is roundest there,
         often a small one whose A_k only a few points determine (see the DAMM section of
-        ``benchmarks/README.md``). The default 0.5 keeps the training-demo accuracy; the
-        peer implementation (Sun et al.'s ``damm``) applies a similar fixed shrink (0.7,
-        with a 1.5× inflation) to its output covariances.
+        ``benchmarks/README.md``). A small component is wide because its NIW posterior
+        covariance leans on the prior. The default 0.5 keeps the training-demo accuracy. One
+        version of Sun et al.'s own ``damm`` applies a similar fixed shrink (0.7, with a 1.5×
+        inflation) to its output covariances.
     reg_covar : float
         Added to each covariance diagonal, relative to the mean data variance.
     random_state : None, int or numpy Generator
@@ -259,7 +260,8 @@ class DAMM(BayesianMixture):
     Attributes
     ----------
     weights_, means_, covariances_ : ndarray (K,), (K, d), (K, d, d)
-        Position mixture (posterior means; covariances SPD).
+        Position mixture (posterior means; posterior covariances, regularized and shrunk by
+        ``covariance_shrinkage``; SPD).
     directions_ : ndarray (K, d)
         Mean unit direction of each component.
     direction_variances_ : ndarray (K,)
