@@ -149,8 +149,10 @@ def test_v_decreases_far_outside_the_data(model, direction, distance):
     assert v_dot < 0
     rate = -v_dot / V(x)
     assert rate >= model.stability_certificate().rate * (1 - 1e-4)
-    # far off the data (β = 1) the off-data floor alone gives the latent rate 2ρ
-    assert rate >= 2.0 * model.off_data_rate_ * (1 - 1e-4)
+    # far off the data (β = 1) the off-data floor alone gives the latent rate 2ρ, or the
+    # demonstrations' top speed where that is slower (the floor's speed cap)
+    assert (rate >= 2.0 * model.off_data_rate_ * (1 - 1e-4)
+            or np.linalg.norm(f) >= model.off_data_speed_ * (1 - 1e-4))
 
 
 def test_rollouts_arrive_within_the_certificate_bound(model):
@@ -195,6 +197,11 @@ def test_model_file_round_trip_and_tampered_files(model, tmp_path):
     doc["state"]["off_data_rate_"] = 0.0         # off_data="contract" needs a rate > 0
     bad.write_text(json.dumps(doc))
     with pytest.raises(ModelFileError, match="off_data='contract' needs"):
+        load(bad)
+    doc = json.loads(path.read_text())
+    doc["state"]["off_data_speed_"] = -1.0        # the floor's speed cap must be ≥ 0
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="off_data_speed_' must be ≥ 0"):
         load(bad)
 
 
@@ -324,7 +331,7 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
     save(old, path)
     doc = json.loads(path.read_text())
     del doc["params"]["speed_model"], doc["params"]["off_data"]
-    for name in ("off_data_points_", "off_data_widths_", "off_data_rate_"):
+    for name in ("off_data_points_", "off_data_widths_", "off_data_rate_", "off_data_speed_"):
         del doc["state"][name]
     doc["params"]["speed_radius"] = 0.1
     doc["state"]["speed_radius_"] = 0.1
@@ -337,6 +344,19 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
     assert back.stability_certificate().holds
     new = DiffeoDS(**SMALL).fit(demos)
     assert new.speed_model == "distance" and not np.allclose(new.predict(X), old.predict(X))
+    # files written before the floor's speed cap load without it (off_data_speed_ = 0)
+    path = tmp_path / "capless.json"
+    save(new, path)
+    doc = json.loads(path.read_text())
+    del doc["state"]["off_data_speed_"]
+    path.write_text(json.dumps(doc))
+    uncapped = load(path)
+    assert uncapped.off_data_speed_ == 0.0
+    new.off_data_speed_ = 0.0
+    new._after_load()
+    far = X * 5
+    assert np.allclose(uncapped.predict(far), new.predict(far), rtol=1e-12, atol=1e-12)
+    assert np.allclose(uncapped.predict(far[0]), new.predict(far[0]), rtol=1e-12)
     with pytest.raises(ValueError, match="speed_model must be one of 'distance', 'ratio'"):
         DiffeoDS(speed_model="log").fit(demos)
     with pytest.raises(ValueError, match="speed_radius must be a finite number > 0"):
@@ -344,8 +364,8 @@ def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
 
 
 def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
-    # s = s_floor + e^σ μ + β ρ/a, μ = ‖E‖/‖J⁻¹E‖:
-    # ‖f‖ = ℓa ((s_floor + β ρ/a) ‖J⁻¹E‖ + e^σ ‖E‖), β the off-data weight at x
+    # s = s_floor + e^σ μ + β min(ρ/a, v_cap/(ℓa‖J⁻¹E‖)), μ = ‖E‖/‖J⁻¹E‖:
+    # ‖f‖ = ℓa (s_floor ‖J⁻¹E‖ + e^σ ‖E‖) + β min(ℓρ‖J⁻¹E‖, v_cap), β the off-data weight
     X = np.random.default_rng(6).normal(size=(50, 2)) * 10
     U = (X - model.attractor_) / model.scale_
     E, W = D.latent_pullback(U, model._maps(), model._latent_target)
@@ -353,10 +373,15 @@ def test_distance_speed_model_sets_the_speed_from_the_latent_distance(model):
                                  model.speed_weights_, model.speed_offset_))
     beta = off_data_weight(X, model.off_data_points_, model.off_data_widths_)
     assert beta.max() > 0.5 and beta.min() < 0.5    # points on and off the data
-    floor = model.speed_floor_ + beta * model.off_data_rate_ / model.gain_
-    want = model.scale_ * model.gain_ * (floor * np.linalg.norm(W, axis=1)
-                                         + np.exp(sigma) * np.linalg.norm(E, axis=1))
+    w = np.linalg.norm(W, axis=1)
+    cap = model.off_data_speed_
+    added = beta * np.minimum(model.scale_ * model.off_data_rate_ * w, cap)
+    assert np.any(model.scale_ * model.off_data_rate_ * w > cap)   # the cap binds somewhere
+    want = model.scale_ * model.gain_ * (model.speed_floor_ * w
+                                         + np.exp(sigma) * np.linalg.norm(E, axis=1)) + added
     assert np.allclose(np.linalg.norm(model.predict(X), axis=1), want, rtol=1e-10)
+    for x in X[:8]:                              # the one-point path caps it the same way
+        assert np.allclose(model.predict(x), model.predict(np.vstack([x] * 5))[0], rtol=1e-8)
     mu = D.distance_multiplier(E, W)
     assert np.all(mu >= 1.0 / D.inverse_lipschitz_bound(model._maps()) * (1 - 1e-12))
 
@@ -382,7 +407,17 @@ def test_off_data_floor_brings_every_grid_start_in_quickly():
     assert np.all(s_floor >= s_bare)
     assert np.all(s_floor - s_bare <= 3e-3 * floor.off_data_rate_ / floor.gain_)
     far = starts[np.argmax(np.linalg.norm(starts, axis=1))][None]
-    s_far, _ = floor._field((far - floor.attractor_) / floor.scale_)
-    assert s_far[0] >= floor.off_data_rate_ / floor.gain_ * 0.99
+    s_far, W_far = floor._field((far - floor.attractor_) / floor.scale_)
+    cap = floor.off_data_speed_ / (floor.scale_ * floor.gain_ * np.linalg.norm(W_far[0]))
+    assert s_far[0] >= min(floor.off_data_rate_ / floor.gain_, cap) * 0.99
+    # the floor's own physical speed stays below the demonstrations' top speed
+    top = np.max(np.linalg.norm(demos.X_dot, axis=1))
+    assert floor.off_data_speed_ == pytest.approx(top)
+    X = np.random.default_rng(3).normal(size=(400, 2)) * 30
+    s_f, W = floor._field((X - floor.attractor_) / floor.scale_)
+    s_b, _ = bare._field((X - bare.attractor_) / bare.scale_)
+    added = floor.scale_ * floor.gain_ * (s_f - s_b) * np.linalg.norm(W, axis=1)
+    assert np.all(added >= 0) and np.all(added <= top * (1 + 1e-9))
+    assert added.max() > 0.5 * top
     with pytest.raises(ValueError, match="off_data must be one of 'contract', 'mixture'"):
         DiffeoDS(**SMALL, off_data="blend").fit(demos)

@@ -69,7 +69,7 @@ from .base import (
     state_array,
 )
 
-__all__ = ["DiffeoDS", "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
+__all__ = ["DiffeoDS", "OFF_DATA_SPEED", "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
 
 #: ``predict`` evaluates batches of at most this many points one point at a time
 #: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
@@ -91,6 +91,12 @@ SPEED_SPACING = 0.3
 #: protocol's held-out demos) keep the learned speed and only starts well off them get the
 #: floor; it also keeps the support small (about 50 points on LASA) for ``predict``.
 OFF_DATA_TUBE = 0.2
+
+#: ``off_data="contract"``: the floor's own physical speed ℓ a β ρ/a ‖J_φ⁻¹E‖ is capped at
+#: β times this multiple of the demonstrations' top speed (``off_data_speed_``): where φ⁻¹
+#: stretches far from the data the uncapped floor drives tens of times the demonstrated
+#: speeds, and a fixed-step integrator leaves the path.
+OFF_DATA_SPEED = 1.0
 
 
 def _check_radii(value: Any) -> tuple[float, ...]:
@@ -172,6 +178,9 @@ class DiffeoDS(DynamicalSystem):
     off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
         Support points, widths and rate ρ of the off-data speed floor (M = 0:
         ``off_data="mixture"``).
+    off_data_speed_ : float
+        v_cap: the floor's physical speed is at most β v_cap (``OFF_DATA_SPEED`` × the
+        demonstrations' top speed; 0: no cap, files written before it).
     speed_offset_ : float
         η and σ₀ of σ(u) = σ₀ + Σ_j η_j ρ(‖u − p_j‖ / r).
     speed_floor_ : float
@@ -184,11 +193,13 @@ class DiffeoDS(DynamicalSystem):
 
     _needs_paths: ClassVar[bool] = True
     _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio", "off_data": "mixture"}
-    _legacy_state: ClassVar[dict[str, Any]] = LinearMixtureDS.OFF_DATA_LEGACY
+    # off_data_speed_ = 0: no cap on the floor's speed (files written before the cap)
+    _legacy_state: ClassVar[dict[str, Any]] = {**LinearMixtureDS.OFF_DATA_LEGACY,
+                                               "off_data_speed_": 0.0}
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
-        "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE)
+        "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE, "off_data_speed_")
 
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
@@ -292,6 +303,8 @@ class DiffeoDS(DynamicalSystem):
         self.off_data_points_ = np.zeros((0, d)) if off is None else off.points
         self.off_data_widths_ = np.zeros(0) if off is None else off.widths
         self.off_data_rate_ = 0.0 if off is None else float(off.rate)
+        self.off_data_speed_ = 0.0 if off is None else \
+            OFF_DATA_SPEED * float(np.sqrt(np.max(np.einsum("nd,nd->n", X_dot, X_dot))))
         self._after_load()
         self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
                           "n_iter": info["n_iter"],
@@ -319,12 +332,21 @@ class DiffeoDS(DynamicalSystem):
             pts = (self.off_data_points_ - self.attractor_) / self.scale_
             self._off_index = off_data_index(pts, self.off_data_widths_ / self.scale_)
         self._off_speed = self.off_data_rate_ / self.gain_
+        # v_cap / (ℓ a): the floor adds at most this over ‖J_φ⁻¹E‖ to s (0: no cap)
+        self._off_cap = self.off_data_speed_ / (self.scale_ * self.gain_)
 
-    def _off_speed_at(self, U: np.ndarray) -> np.ndarray | float:
-        """β(x) ρ/a at normalized points (n, d), shape (n,) (0.0 without an off-data floor)."""
+    def _off_speed_at(self, U: np.ndarray, W: np.ndarray) -> np.ndarray | float:
+        """The off-data floor β(x) min(ρ/a, v_cap / (ℓ a ‖W‖)) at normalized points (n, d)
+        with W = J_φ⁻¹(φ(u) − z*) (n, d), shape (n,) (0.0 without an off-data floor)."""
         if self._off_index is None:
             return 0.0
-        return self._off_speed * off_data_beta(kernel_sums(U, self._off_index))
+        beta = off_data_beta(kernel_sums(U, self._off_index))
+        if self._off_cap <= 0.0:
+            return self._off_speed * beta
+        w = np.sqrt(np.einsum("nd,nd->n", W, W))
+        cap = np.full(len(w), np.inf)
+        np.divide(self._off_cap, w, out=cap, where=w > 0)
+        return beta * np.minimum(self._off_speed, cap)
 
     def _field(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """s(u) (n,) and J_φ⁻¹(φ(u) − z*) (n, d) at normalized points (n, d)."""
@@ -332,7 +354,7 @@ class DiffeoDS(DynamicalSystem):
         mu = distance_multiplier(E, W) if self.speed_model == "distance" else None
         s = speed_field(U, self.speed_centers_, self._radii, self.speed_weights_,
                         self.speed_offset_, self.speed_floor_, mu)
-        return s + self._off_speed_at(U), W
+        return s + self._off_speed_at(U, W), W
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
@@ -341,9 +363,9 @@ class DiffeoDS(DynamicalSystem):
             rows = []
             for x in X.tolist():
                 u = [(xi - ai) / scale for xi, ai in zip(x, att, strict=True)]
-                extra = 0.0 if index is None else \
-                    self._off_speed * off_data_beta(kernel_sum_one(np.array(u), index))
-                rows.append([scale * v for v in point_velocity(field, u, extra=extra)])
+                beta = 0.0 if index is None else off_data_beta(kernel_sum_one(np.array(u), index))
+                rows.append([scale * v for v in point_velocity(
+                    field, u, extra=self._off_speed * beta, extra_cap=self._off_cap * beta)])
             return np.array(rows).reshape(X.shape)
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
@@ -444,9 +466,14 @@ class DiffeoDS(DynamicalSystem):
             self.speed_radius_ = float(state_array(self, "speed_radius_", shape=()))
         else:
             state_array(self, "speed_radius_", shape=(P,))
-        for name in ("scale_", "gain_", "speed_offset_", "speed_floor_", "margin_"):
+        for name in ("scale_", "gain_", "speed_offset_", "speed_floor_", "margin_",
+                     "off_data_speed_"):
             setattr(self, name, float(state_array(self, name, shape=())))
         check_off_data_state(self, d)
+        if self.off_data_speed_ < 0:
+            raise ModelFileError("DiffeoDS field 'off_data_speed_' must be ≥ 0 (0: no cap on "
+                                 f"the off-data floor's speed); got {self.off_data_speed_:.6g}. "
+                                 "The file was edited; re-create it with 'stableds fit'.")
         error = coupling_structure_error(self._maps_unchecked())
         if error is not None:
             raise ModelFileError(f"DiffeoDS layers are inconsistent: {error}. The file was "

@@ -480,7 +480,8 @@ def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
     return replace(field, latent_target=tuple(z_star))
 
 
-def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0) -> list[float]:
+def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0,
+                   extra_cap: float = 0.0) -> list[float]:
     """u̇ = −a s(u) J_φ(u)⁻¹ (φ(u) − z*) at one normalized point, as a list of d floats.
 
     The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
@@ -498,12 +499,15 @@ def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0) -> 
         (x − x*) / ℓ; not modified.
     extra : float, default 0
         A term ≥ 0 added to s at this point (the learner's off-data floor).
+    extra_cap : float, default 0
+        If > 0, ``extra`` is lowered to at most ``extra_cap`` / ‖J_φ⁻¹E‖, so that the speed
+        it adds, a ``extra`` ‖J_φ⁻¹E‖, stays below a ``extra_cap`` (still ≥ 0).
     """
     if len(u) == 2:
         w, e = _planar_pullback(field, u)
     else:
         w, e = _pullback(field, u)
-    return _speed_times(field, u, w, e, extra)
+    return _speed_times(field, u, w, e, extra, extra_cap)
 
 
 def _planar_pullback(field: PointField, u: list[float]) -> tuple[list[float], list[float]]:
@@ -584,7 +588,7 @@ def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[floa
 
 
 def _speed_times(field: PointField, u: list[float], w: list[float], e: list[float],
-                 extra: float) -> list[float]:
+                 extra: float, extra_cap: float) -> list[float]:
     """−a s(u) w for the pulled-back w = J_φ⁻¹E at one point (:func:`point_velocity`)."""
     # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ
     sigma = field.offset
@@ -601,10 +605,13 @@ def _speed_times(field: PointField, u: list[float], w: list[float], e: list[floa
         t *= q
         sigma += float(t.dot(field.weights))
     mu = 1.0
-    if field.distance:
+    if field.distance or extra_cap > 0.0:
         nw = math.sqrt(sum(v * v for v in w))
         if nw > 0:
-            mu = math.sqrt(sum(v * v for v in e)) / nw
+            if field.distance:
+                mu = math.sqrt(sum(v * v for v in e)) / nw
+            if extra_cap > 0.0 and extra * nw > extra_cap:
+                extra = extra_cap / nw
     c = -field.gain * (field.floor + math.exp(sigma) * mu + extra)
     return [c * v for v in w]
 
