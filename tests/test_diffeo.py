@@ -238,6 +238,25 @@ def test_bad_input_is_refused_clearly():
         DiffeoDS(n_layers=0).fit(demos)
     with pytest.raises(ValueError, match="rate must be one of 'auto'"):
         DiffeoDS(rate="fast").fit(demos)
+    with pytest.raises(ValueError, match="n_layers must be one of 'auto'"):
+        DiffeoDS(n_layers="many").fit(demos)
+    with pytest.raises(ValueError, match="bandwidth must be one of 'auto'"):
+        DiffeoDS(bandwidth="wide").fit(demos)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_auto_layers_and_bandwidth_follow_the_dimension(d):
+    # "auto": 6 layers per coordinate and the bandwidth 0.7·√(2/d) (the same length relative
+    # to one coordinate's RMS spread ℓ/√d): 12 × 0.7 in 2-D (the former defaults), 18 in 3-D
+    demos = _turning_demos(d)
+    kw = {"n_features": 8, "max_iter": 5}
+    auto = DiffeoDS(**kw).fit(demos)
+    assert auto.n_components_ == 6 * d
+    explicit = DiffeoDS(**kw, n_layers=6 * d, bandwidth=0.7 * np.sqrt(2.0 / d)).fit(demos)
+    X = np.random.default_rng(4).normal(size=(20, d)) * 6
+    assert np.array_equal(auto.predict(X), explicit.predict(X))
+    other = DiffeoDS(**kw, n_layers=6 * d, bandwidth=0.7).fit(demos)
+    assert (d == 2) == np.array_equal(auto.predict(X), other.predict(X))
 
 
 def test_plot_draws_the_models_own_level_sets(model):

@@ -69,7 +69,8 @@ from .base import (
     state_array,
 )
 
-__all__ = ["DiffeoDS", "OFF_DATA_SPEED", "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
+__all__ = ["BANDWIDTH_2D", "DiffeoDS", "LAYERS_PER_COORDINATE", "OFF_DATA_SPEED",
+           "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
 
 #: ``predict`` evaluates batches of at most this many points one point at a time
 #: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
@@ -99,6 +100,22 @@ OFF_DATA_TUBE = 0.2
 OFF_DATA_SPEED = 1.0
 
 
+#: ``n_layers="auto"``: coupling layers per coordinate (12 in 2-D, 18 in 3-D).
+LAYERS_PER_COORDINATE = 6
+
+#: ``bandwidth="auto"``: the features' length scale in 2-D, in units of ℓ; in d-D it is
+#: BANDWIDTH_2D · √(2/d), the same relative to one coordinate's RMS spread ℓ/√d.
+BANDWIDTH_2D = 0.7
+
+
+def _is_auto(value: Any, name: str) -> bool:
+    """True for the string "auto"; any other string is refused naming the setting."""
+    if isinstance(value, str):
+        check_option(value, name, ("auto",))
+        return True
+    return False
+
+
 def _check_radii(value: Any) -> tuple[float, ...]:
     """``speed_radius`` as a non-empty tuple of positive floats."""
     values = (value,) if np.ndim(value) == 0 else tuple(value)
@@ -113,13 +130,18 @@ class DiffeoDS(DynamicalSystem):
 
     Parameters
     ----------
-    n_layers : int, default 12
-        Coupling layers of φ (each conditions on one coordinate, in turn).
+    n_layers : int or "auto", default "auto"
+        Coupling layers of φ (each conditions on one coordinate, in turn). ``"auto"``:
+        ``LAYERS_PER_COORDINATE`` (6) per coordinate, 6d (12 in 2-D, 18 in 3-D): each layer
+        is a function of one coordinate, so a fixed count spreads thinner as d grows.
     n_features : int, default 64
         Random Fourier features per layer.
-    bandwidth : float, default 0.7
+    bandwidth : float or "auto", default "auto"
         Length scale of the features, in units of ℓ (the RMS distance of the data to the
         attractor): smaller follows sharper turns, larger generalizes more smoothly.
+        ``"auto"``: ``BANDWIDTH_2D`` · √(2/d) (0.7 in 2-D, 0.57 in 3-D), the same length
+        relative to one coordinate's RMS spread ℓ/√d, which is what each layer's features
+        see.
     paths : {"auto", "mean", "each"}, default "auto"
         What is unrolled onto straight lines: the demonstrations' mean path (one pattern,
         demos that may cross each other), each demonstration onto its own line (demos of
@@ -201,7 +223,8 @@ class DiffeoDS(DynamicalSystem):
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
         "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE, "off_data_speed_")
 
-    def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
+    def __init__(self, *, n_layers: int | str = "auto", n_features: int = 64,
+                 bandwidth: float | str = "auto",
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
                  ridge: float = 1e-4,
                  speed_model: str = "distance",
@@ -231,20 +254,21 @@ class DiffeoDS(DynamicalSystem):
     # -- learning ----------------------------------------------------------------------------
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
-        n_layers = check_positive_int(self.n_layers, "n_layers")
+        d = X.shape[1]
+        n_layers = (LAYERS_PER_COORDINATE * d if _is_auto(self.n_layers, "n_layers")
+                    else check_positive_int(self.n_layers, "n_layers"))
         n_features = check_positive_int(self.n_features, "n_features")
         n_path = check_positive_int(self.n_path_points, "n_path_points", minimum=2)
         check_option(self.paths, "paths", ("auto", "mean", "each"))
         max_iter = check_positive_int(self.max_iter, "max_iter")
-        bandwidth = check_positive_float(self.bandwidth, "bandwidth")
+        bandwidth = (BANDWIDTH_2D * np.sqrt(2.0 / d) if _is_auto(self.bandwidth, "bandwidth")
+                     else check_positive_float(self.bandwidth, "bandwidth"))
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
         speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
         radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
         off_mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
-        if isinstance(self.rate, str):
-            check_option(self.rate, "rate", ("auto",))
-        else:
+        if not _is_auto(self.rate, "rate"):
             check_positive_float(self.rate, "rate")
         rng = check_random_state(self.random_state)
         check_convergent_data(X, X_dot, attractor, demos)
@@ -252,7 +276,6 @@ class DiffeoDS(DynamicalSystem):
         T = demos.longest_duration
         margin = (duration_margin(X, X_dot, attractor, demos) if self.rate == "auto"
                   else float(self.rate))
-        d = X.shape[1]
         scale = float(np.sqrt(np.mean(np.sum((X - attractor) ** 2, axis=1))))
         each = resampled_paths(demos.positions, demos.times, n_path)
         mean = each.mean(axis=0)
