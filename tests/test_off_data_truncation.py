@@ -20,6 +20,7 @@ from stableds.ds.base import (
     OFF_DATA_GAIN,
     OFF_DATA_TOLERANCE,
     mixture_velocity,
+    off_data_rate,
     off_data_weight,
     support_points,
 )
@@ -168,7 +169,7 @@ def test_fitted_field_equals_the_full_sum_blend_within_the_bound(fitted):
     plain = dict(model._cache)
     plain["off_data"] = None
     mix = mixture_velocity(X, plain)
-    contract = -far.rate * (X - model.attractor_)
+    contract = -_rho(far, X - model.attractor_)[:, None] * (X - model.attractor_)
     reference = mix + beta[:, None] * (contract - mix)
     F = model.predict(X)
     gap = np.linalg.norm(contract - mix, axis=1)
@@ -194,7 +195,8 @@ def test_one_point_paths_of_a_model_agree(fitted, monkeypatch):
     far = model.off_data_field_
     x = model.attractor_ + 100.0 * far.widths.max()
     for m in (model, grid):
-        np.testing.assert_array_equal(m.predict(x), -far.rate * (x - model.attractor_))
+        e = x - model.attractor_
+        np.testing.assert_array_equal(m.predict(x), -_rho(far, e) * e)
 
 
 def test_model_file_round_trip_predicts_identically(fitted):
@@ -237,3 +239,8 @@ def test_off_data_tolerance_sets_the_cut_off(fitted):
     assert index.tolerance == pytest.approx(OFF_DATA_TOLERANCE / OFF_DATA_GAIN)
     assert OFF_DATA_GAIN * M * np.exp(-0.5 * index.cutoff ** 2) == pytest.approx(
         OFF_DATA_TOLERANCE)
+
+
+def _rho(far, E):
+    """ρ(x) of the off-data field at the offsets E = x − x* (n, d) or (d,)."""
+    return off_data_rate(np.linalg.norm(E, axis=-1), far.rate, far.speed, far.near_rate)

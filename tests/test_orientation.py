@@ -600,6 +600,20 @@ def test_coupled_pose_arrives_together_from_the_demo_starts():
         PoseDS(coupling="phase").fit(demos)
 
 
+def test_pose_parts_keep_the_constant_off_data_rate(model, demos):
+    """PoseDS gives both parts the constant off-data rate (ds.pose module docstring): the
+    distance-dependent rate of a point model would hurry the parts' final approach beyond
+    what the clock re-times."""
+    alone = LPVDS(constraint="pqlf", n_components=2).fit(demos.position_demos())
+    assert alone.off_data_field_.speed > 0  # a point model's default
+    for part in (model.position_, model.orientation_.learner_):
+        far = part.off_data_field_
+        assert far.speed == 0.0 and far.fastest_rate == far.rate > 0
+    back = io.model_from_json(io.model_to_json(model))
+    assert back.position_.off_data_field_.speed == 0.0
+    np.testing.assert_array_equal(back.predict(demos.X[::7]), model.predict(demos.X[::7]))
+
+
 def test_coupled_pose_on_a_real_recording():
     # RoboTasks pouring (Auddy et al. 2023): 9 kinesthetic demos, 0.55 m with a 108° turn
     from stableds.data import load_builtin

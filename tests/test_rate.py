@@ -135,7 +135,9 @@ from stableds.ds import base  # noqa: E402
 from stableds.ds.base import (  # noqa: E402
     OFF_DATA_CORE,
     OFF_DATA_WIDTH,
+    constant_off_data_rate,
     off_data_field,
+    off_data_rate,
     off_data_weight,
     support_points,
 )
@@ -227,15 +229,19 @@ def test_off_data_field_keeps_the_fit_and_takes_over_far_away(fitted_pair, sshap
     assert np.abs(F - F0).max() < 5e-3 * scale
     far = blended.off_data_field_
     x = sshape.attractor + 50.0 * far.widths.max() * np.array([1.0, -0.5])
-    np.testing.assert_allclose(blended.predict(x), -far.rate * (x - blended.attractor_),
-                               rtol=1e-9)
+    rho = off_data_rate(np.linalg.norm(x - blended.attractor_), far.rate, far.speed,
+                        far.near_rate)
+    np.testing.assert_allclose(blended.predict(x), -rho * (x - blended.attractor_), rtol=1e-9)
     assert plain.off_data_field_ is None
 
 
 def test_off_data_field_is_in_the_certificate(fitted_pair):
     blended, plain = fitted_pair
     cert, cert0 = blended.stability_certificate(), plain.stability_certificate()
-    assert cert.holds and len(cert.max_eigs) == len(cert0.max_eigs) + 1
+    far = blended.off_data_field_
+    # −ρI and, where the rate varies with the distance, −ρ_near·I join the systems.
+    extra = 2 if far.fastest_rate > far.rate else 1
+    assert cert.holds and len(cert.max_eigs) == len(cert0.max_eigs) + extra
     assert cert.rate <= cert0.rate * (1 + 1e-12)
     # A far system slower than the mixture's margin would lower the certified rate.
     slow = model_from_json(model_to_json(blended))
@@ -276,3 +282,70 @@ def test_model_files_keep_the_off_data_field_and_old_files_load_without_it(fitte
     doc["state"]["off_data_rate_"] = -1.0
     with pytest.raises(ModelFileError, match="off_data"):
         model_from_json(json.dumps(doc))
+
+
+def test_off_data_rate_moves_at_the_demos_speed_between_its_two_rates():
+    r = np.geomspace(1e-4, 1e4, 200)
+    rho = off_data_rate(r, 0.5, 2.0, 40.0)
+    assert np.all((rho >= 0.5) & (rho <= 40.0))
+    middle = (r > 2.0 / 40.0) & (r < 2.0 / 0.5)
+    np.testing.assert_allclose(rho[middle] * r[middle], 2.0)       # the RMS speed
+    np.testing.assert_allclose(rho[r > 4.0], 0.5)
+    np.testing.assert_allclose(rho[r < 0.05], 40.0)
+    assert np.all(np.diff(rho) <= 0)                                # slower further out
+    # No speed (files written before it existed): the constant rate.
+    np.testing.assert_array_equal(off_data_rate(r, 0.5, 0.0, 0.0), np.full_like(r, 0.5))
+
+
+def test_off_data_near_rate_is_the_demos_own_rate_near_the_target():
+    # Demos of ẋ = −k x: every training point has ‖ẋ‖ / ‖x‖ = k, far above the RMS rule.
+    t = np.linspace(0, 1, 200)[:, None]
+    X = np.hstack([np.exp(-5 * t) * 10, np.zeros_like(t)])
+    far = off_data_field(X, -5 * X, np.zeros(2), margin=1e-3)
+    np.testing.assert_allclose(far.near_rate, 5.0, rtol=1e-9)
+    assert far.rate <= far.near_rate and far.fastest_rate == far.near_rate
+
+
+def test_third_session_files_load_with_the_constant_off_data_rate(fitted_pair, sshape):
+    import json
+
+    blended, _ = fitted_pair
+    doc = json.loads(model_to_json(blended))
+    for name in ("off_data_speed_", "off_data_near_rate_"):
+        del doc["state"][name]
+    old = model_from_json(json.dumps(doc))
+    far = old.off_data_field_
+    assert far.speed == 0.0 and far.fastest_rate == far.rate
+    x = sshape.attractor + 50.0 * far.widths.max() * np.array([1.0, -0.5])
+    np.testing.assert_allclose(old.predict(x), -far.rate * (x - old.attractor_), rtol=1e-9)
+    # A near rate below the rate is an edited file.
+    doc = json.loads(model_to_json(blended))
+    doc["state"]["off_data_near_rate_"] = 0.5 * doc["state"]["off_data_rate_"]
+    with pytest.raises(ModelFileError, match="near rate"):
+        model_from_json(json.dumps(doc))
+
+
+def test_constant_off_data_rate_drops_the_distance_dependence(fitted_pair, sshape):
+    blended, plain = fitted_pair
+    far = blended.off_data_field_
+    assert far.speed > 0 and far.fastest_rate > far.rate  # the default varies with distance
+    const = model_from_json(model_to_json(blended))
+    constant_off_data_rate(const)
+    got = const.off_data_field_
+    assert got.speed == 0.0 and got.fastest_rate == got.rate == far.rate
+    # near the target, off the data, the field contracts at ρ instead of up to ρ_near
+    x = sshape.attractor + 0.5 * far.speed / far.near_rate * np.array([0.6, -0.8])
+    beta = off_data_weight(x[None], far.points, far.widths)[0]
+    if beta == 1.0:
+        np.testing.assert_allclose(const.predict(x), -far.rate * (x - const.attractor_))
+        assert np.linalg.norm(blended.predict(x)) > 2 * np.linalg.norm(const.predict(x))
+    # one system less in the certificate (−ρ_near·I), which still holds; files keep it
+    cert = const.stability_certificate()
+    assert cert.holds and len(cert.max_eigs) == len(blended.stability_certificate().max_eigs) - 1
+    back = model_from_json(model_to_json(const))
+    X = sshape.X[::40]
+    np.testing.assert_array_equal(back.predict(X), const.predict(X))
+    # a model without an off-data field is left as it is
+    before = plain.predict(X)
+    constant_off_data_rate(plain)
+    np.testing.assert_array_equal(plain.predict(X), before)

@@ -565,6 +565,24 @@ def test_observer_step_recovers_a_constant_disturbance_and_is_clamped():
         Gains(observer=-1.0)
 
 
+def test_observer_follows_a_contact_only_up_to_its_innovation_bound():
+    from stableds.sim import observe_disturbance
+    M, h, tau, qd = np.diag([2.0, 3.0]), np.zeros(2), np.zeros(2), np.zeros(2)
+    d = np.array([40.0, 0.5])  # a push on joint 1, a small load on joint 2
+    dt, gain = 1e-3, 2.0
+    qd_next = qd + dt * np.linalg.solve(M, d)
+    alpha = -np.expm1(-gain * dt)
+    kw = {"gain": gain, "dt": dt, "limit": 100.0}
+    bounded = observe_disturbance(np.zeros(2), M, h, qd, qd_next, tau, contact=2.0, **kw)
+    np.testing.assert_allclose(bounded, alpha * np.array([2.0, 0.5]), rtol=1e-9)
+    linear = observe_disturbance(np.zeros(2), M, h, qd, qd_next, tau, contact=np.inf, **kw)
+    np.testing.assert_allclose(linear, alpha * d, rtol=1e-9)
+    assert Gains().observer_contact == 2.0 and Gains(observer_contact=np.inf)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="gains.observer_contact"):
+            Gains(observer_contact=bad)
+
+
 def test_measured_loop_is_the_default_and_replans_after_a_push(arm3, thesis_model):
     """A 60 N push towards the target: the measured loop re-plans from where the push left
     the arm and arrives earlier; the desired loop pulls the arm back onto its plan and
@@ -581,6 +599,12 @@ def test_measured_loop_is_the_default_and_replans_after_a_push(arm3, thesis_mode
     assert measured.settings["reference"] == "measured"
     assert measured.converged and desired.converged and calm.converged
     assert measured.duration < desired.duration - 0.02
+    # a linear observer (no innovation bound) gives the push's impulse back once it is over
+    # (sim.controller module docstring) and the re-planning gains nothing
+    linear = simulate_arm(model, arm3, start, dt=2e-3, t_max=15.0, perturbations=[push],
+                          gains=Gains(observer_contact=np.inf))
+    assert linear.converged and linear.duration > measured.duration + 0.1
+    assert np.abs(linear.disturbance).max() > 2 * np.abs(measured.disturbance).max()
     assert desired.duration == pytest.approx(calm.duration, abs=0.05)
     # measured loop: the DS reads the measured end effector, so x_d = x_m at every step
     np.testing.assert_allclose(measured.ee_desired, measured.ee_measured, atol=1e-9)

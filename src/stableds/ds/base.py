@@ -822,6 +822,10 @@ OFF_DATA_GAIN = 10.0
 #: (:func:`duration_margin`, 0.3 / T): 3 / T, so that a start 50 tolerances away needs
 #: at most ln(50)/3 ≈ 1.3 T on it ...
 OFF_DATA_RATE = 10.0
+#: ... and near the target it is raised towards the demonstrations' own rate there: the median
+#: of ‖ẋ‖ / ‖x − x*‖ over this share of the training points nearest the target (see
+#: :func:`off_data_rate`).
+OFF_DATA_NEAR_SHARE = 0.2
 #: Settings of ``off_data``: blend towards the contracting linear system off the
 #: demonstrations, or the mixture's own field everywhere (the field before issue 14).
 OFF_DATA_MODES = ("contract", "mixture")
@@ -833,16 +837,76 @@ OFF_DATA_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class OffDataField:
-    """The field off the demonstrations: ẋ = −rate·(x − x*), blended in by β(x).
+    """The field off the demonstrations: ẋ = −ρ(x)·(x − x*), blended in by β(x).
 
-    f(x) = (1 − β(x))·Σ_k γ_k(x)(A_k x + b_k) + β(x)·A_0(x − x*), A_0 = −``rate``·I,
-    β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)) with the support ``points`` p_m (M, d) and
-    their ``widths`` h_m (M,) (see :func:`off_data_weight`).
+    f(x) = (1 − β(x))·Σ_k γ_k(x)(A_k x + b_k) − β(x)·ρ(x)(x − x*), with
+    β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)) over the support ``points`` p_m (M, d) and
+    their ``widths`` h_m (M,) (see :func:`off_data_weight`), and the rate
+    ρ(x) = clip(``speed`` / ‖x − x*‖, ``rate``, ``near_rate``) (:func:`off_data_rate`):
+    ``rate`` far away, the demonstrations' RMS ``speed`` in between, their own rate near the
+    target. ``speed`` = 0 (files written before it existed) is the constant rate.
     """
 
     points: np.ndarray
     widths: np.ndarray
     rate: float
+    speed: float = 0.0
+    near_rate: float = 0.0
+
+    @property
+    def fastest_rate(self) -> float:
+        """The largest ρ(x): ``near_rate`` when it is used, else ``rate``."""
+        return max(self.rate, self.near_rate) if self.speed > 0 else self.rate
+
+
+def off_data_rate(distance: Any, rate: float, speed: float, near_rate: float) -> Any:
+    """ρ(r) = clip(speed / r, rate, max(rate, near_rate)) of the off-data field at distance r.
+
+    Why: a constant rate is either slow near the target (a start that reaches the target
+    from a side no demonstration came from creeps the last stretch at ρ) or fast far away.
+    Off the data the field therefore moves at the demonstrations' RMS speed, at least at
+    rate ρ (far away, where ρr is larger) and at most at the demonstrations' own rate near
+    the target (close to it, where speed / r grows without bound). ρ(r) lies between two
+    rates that both meet the certificate's margin, so −ρ(r)(x − x*) is a convex combination
+    of −ρI and −ρ_near·I, both counted in :meth:`LinearMixtureDS.field_systems`.
+
+    Parameters
+    ----------
+    distance : float or ndarray
+        ‖x − x*‖ ≥ 0.
+    rate, speed, near_rate : float
+        ρ > 0, the RMS speed ≥ 0 (0: the constant ρ) and ρ_near.
+
+    Returns
+    -------
+    float or ndarray, like ``distance``
+    """
+    if speed <= 0.0:
+        return rate + 0.0 * distance
+    top = max(rate, near_rate)
+    with np.errstate(divide="ignore"):
+        return np.minimum(np.maximum(speed / np.asarray(distance, dtype=float), rate), top)
+
+
+def constant_off_data_rate(model: Any) -> None:
+    """Give a fitted mixture's off-data field the constant rate ρ(x) = ρ, in place.
+
+    The distance-dependent rate of :func:`off_data_rate` is dropped (speed 0, the form files
+    written before it load with) and the mixture's evaluation cache rebuilt; the certificate
+    then counts −ρI alone. A model without an off-data field (``off_data="mixture"``, GMR,
+    any other class) is left as it is. Used by :class:`~stableds.ds.pose.PoseDS` for its
+    parts (its module docstring says why).
+
+    Parameters
+    ----------
+    model : DynamicalSystem
+        A fitted model.
+    """
+    if getattr(model, "off_data_field_", None) is None or model.off_data_field_.speed <= 0:
+        return
+    model.off_data_speed_ = 0.0
+    model.off_data_near_rate_ = 0.0
+    model._after_load()
 
 
 def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float, *,
@@ -908,10 +972,13 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
                    width: float = OFF_DATA_WIDTH) -> OffDataField:
     """The certified off-data field of a QLF / P-QLF mixture fitted on (X, X_dot).
 
-    The rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
+    The far rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
     ``OFF_DATA_RATE`` · :func:`duration_margin` (3 / T) if that is larger, and raised where
     needed so that A_0 = −ρI meets the mixture's margin: A_0ᵀP + PA_0 = −2ρP ⪯ −margin·I
-    needs ρ ≥ margin / (2 λ_min(P)); it is set to at least margin / λ_min(P). Since every
+    needs ρ ≥ margin / (2 λ_min(P)); it is set to at least margin / λ_min(P). Nearer the
+    target the field moves at the RMS speed, up to the near rate ρ_near ≥ ρ, the median of
+    ‖ẋ‖ / ‖x − x*‖ over the ``OFF_DATA_NEAR_SHARE`` of the training points nearest the target
+    (:func:`off_data_rate`); −ρ_near·I meets the margin since ρ_near ≥ ρ. Since every
     convex combination of systems that satisfy A_kᵀP + PA_k ⪯ −ε I satisfies it too, the
     blend keeps the certificate (Khansari-Zadeh & Billard 2011, "Learning Stable Nonlinear
     Dynamical Systems With Gaussian Mixture Models"; Figueroa & Billard 2018, "A
@@ -942,8 +1009,14 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
     min_eig = 1.0 if P is None else float(np.linalg.eigvalsh(P).min())
     rate = max(s_v / s_x, OFF_DATA_RATE * duration_margin(X, X_dot, attractor, demos),
                float(margin) / min_eig)
+    r = np.linalg.norm(E, axis=1)
+    order = np.argsort(r, kind="stable")
+    near = order[r[order] > 0][:max(1, int(np.ceil(OFF_DATA_NEAR_SHARE * len(r))))]
+    near_rate = (max(rate, float(np.median(np.linalg.norm(X_dot[near], axis=1) / r[near])))
+                 if len(near) else rate)
     points, widths = support_points(X, attractor, s_x, width=width)
-    return OffDataField(points=points, widths=widths, rate=rate)
+    return OffDataField(points=points, widths=widths, rate=rate, speed=s_v,
+                        near_rate=near_rate)
 
 
 def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np.ndarray:
@@ -1025,8 +1098,10 @@ def state_array(model: Any, name: str, *, ndim: int | None = None,
 
 def check_off_data_state(model: Any, d: int) -> None:
     """A loaded model's ``off_data`` fields (``off_data_points_``, ``off_data_widths_``,
-    ``off_data_rate_``): M ≥ 1 support points (M, d), width and rate > 0 with
-    ``off_data="contract"``; none (M = 0) with ``"mixture"``.
+    ``off_data_rate_``, and where the model has them ``off_data_speed_`` and
+    ``off_data_near_rate_``): M ≥ 1 support points (M, d), width and rate > 0, speed ≥ 0
+    and (with a speed) a near rate ≥ the rate with ``off_data="contract"``; none (M = 0)
+    with ``"mixture"``.
 
     Raises
     ------
@@ -1040,16 +1115,22 @@ def check_off_data_state(model: Any, d: int) -> None:
     M, width_d = model.off_data_points_.shape
     widths = state_array(model, "off_data_widths_", shape=(M,))
     rate = float(state_array(model, "off_data_rate_", shape=()))
-    contract_ok = M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
+    varying = hasattr(model, "off_data_speed_")
+    speed = float(state_array(model, "off_data_speed_", shape=())) if varying else 0.0
+    near = float(state_array(model, "off_data_near_rate_", shape=())) if varying else 0.0
+    contract_ok = (M >= 1 and width_d == d and bool(np.all(widths > 0)) and rate > 0
+                   and speed >= 0 and (speed == 0 or near >= rate))
     ok = contract_ok if mode == "contract" else M == 0
     if not ok:
         raise ModelFileError(
             f"{type(model).__name__} with off_data={mode!r} needs "
             + (f"support points of shape (M ≥ 1, {d}), positive widths and rate"
-                if mode == "contract" else "no support points")
+               + (", a speed ≥ 0 and a near rate ≥ the rate" if varying else "")
+               if mode == "contract" else "no support points")
             + f"; got points of shape {model.off_data_points_.shape}, widths "
-            f"{np.array2string(widths, precision=3, threshold=4)}, rate "
-            f"{rate!r}. The file was edited or is corrupted.")
+            f"{np.array2string(widths, precision=3, threshold=4)}, rate {rate!r}"
+            + (f", speed {speed!r}, near rate {near!r}" if varying else "")
+            + ". The file was edited or is corrupted.")
 
 
 #: Stored weights must sum to 1 within this (they are written with full float precision).
@@ -1176,9 +1257,11 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     length_unit_ : str or None    the unit of the demonstrations' positions the model was
         fitted to ("mm", "cm", "m"; None: not known, arrays, or files without it), which set
         the step of the ``temperature="auto"`` check (:func:`turn_step`)
-    off_data_points_, off_data_widths_, off_data_rate_ : ndarray (M, d), (M,), float
+    off_data_points_, off_data_widths_ : ndarray (M, d), (M,)
+    off_data_rate_, off_data_speed_, off_data_near_rate_ : float
         SEDS and LPV-DS only: the off-data field (:class:`OffDataField`) the velocities blend
-        into away from the demonstrations (M = 0: none, ``off_data="mixture"``).
+        into away from the demonstrations (M = 0: none, ``off_data="mixture"``; files
+        without the speed: 0, the constant rate).
     """
 
     _state_attributes: ClassVar[tuple[str, ...]] = (
@@ -1190,9 +1273,11 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
     #: mixtures (SEDS, LPV-DS) add them to ``_state_attributes``, and files written before
     #: it existed load with ``OFF_DATA_LEGACY`` (and ``off_data="mixture"``).
     OFF_DATA_STATE: ClassVar[tuple[str, ...]] = (
-        "off_data_points_", "off_data_widths_", "off_data_rate_")
+        "off_data_points_", "off_data_widths_", "off_data_rate_", "off_data_speed_",
+        "off_data_near_rate_")
     OFF_DATA_LEGACY: ClassVar[dict[str, Any]] = {
-        "off_data_points_": [], "off_data_widths_": [], "off_data_rate_": 0.0}
+        "off_data_points_": [], "off_data_widths_": [], "off_data_rate_": 0.0,
+        "off_data_speed_": 0.0, "off_data_near_rate_": 0.0}
 
     @property
     def n_components_(self) -> int:
@@ -1213,6 +1298,8 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             self.off_data_widths_ = (np.zeros(0) if off_data is None
                                      else np.asarray(off_data.widths, dtype=float))
             self.off_data_rate_ = 0.0 if off_data is None else float(off_data.rate)
+            self.off_data_speed_ = 0.0 if off_data is None else float(off_data.speed)
+            self.off_data_near_rate_ = 0.0 if off_data is None else float(off_data.near_rate)
         self.weights_ = np.asarray(weights, dtype=float)
         self.means_ = np.asarray(means, dtype=float)
         self.covariances_ = np.asarray(covariances, dtype=float)
@@ -1252,19 +1339,24 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             return None
         return OffDataField(points=np.asarray(pts, dtype=float),
                             widths=np.asarray(self.off_data_widths_, dtype=float),
-                            rate=float(self.off_data_rate_))
+                            rate=float(self.off_data_rate_),
+                            speed=float(getattr(self, "off_data_speed_", 0.0)),
+                            near_rate=float(getattr(self, "off_data_near_rate_", 0.0)))
 
     def field_systems(self) -> tuple[np.ndarray, np.ndarray]:
         """The linear systems the field blends, (A (K', d, d), b (K', d)): the mixture's, and
-        with an off-data field its A_0 = −ρI, b_0 = ρx* last (K' = K + 1). A certificate of
-        these holds for the whole field, since every value of f is a convex combination."""
+        with an off-data field its A_0 = −ρI, b_0 = ρx* (and A_00 = −ρ_near·I, b_00 =
+        ρ_near·x* where the rate varies, :func:`off_data_rate`) last (K' = K + 1 or K + 2). A
+        certificate of these holds for the whole field, since every value of f is a convex
+        combination."""
         check_is_fitted(self, self._state_attributes)
         far = self.off_data_field_
         if far is None:
             return self.A_, self.b_
         d = self.attractor_.shape[0]
-        return (np.concatenate([self.A_, -far.rate * np.eye(d)[None]]),
-                np.vstack([self.b_, far.rate * self.attractor_]))
+        rates = sorted({far.rate, far.fastest_rate})
+        return (np.concatenate([self.A_] + [-r * np.eye(d)[None] for r in rates]),
+                np.vstack([self.b_] + [r * self.attractor_[None] for r in rates]))
 
     def _after_load(self) -> None:
         for name in self._state_attributes:
@@ -1329,12 +1421,13 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
              "A_rows": A_rows, "b_rows": b_rows, "off_data": None, "one_point": None}
     if off_data is not None:
         index = off_data_index(off_data.points - center, off_data.widths)
-        rate, target = float(off_data.rate), np.asarray(attractor, dtype=float)
-        cache["off_data"] = (index, rate, target)
+        target = np.asarray(attractor, dtype=float)
+        rates = (float(off_data.rate), float(off_data.speed), float(off_data.near_rate))
+        cache["off_data"] = (index, rates, target)
         if index.grid is None or len(index.inv) < ONE_POINT_GRID_MIN:
             # One point: the kernel exponents are quadratics of y as well, so one product
-            # gives them with the log-weights; A_0 = −ρI, b_0 = ρx* join the systems, which
-            # the weights ((1 − β)γ, β) combine (the field as the certificate sees it).
+            # gives them with the log-weights; −I, x* join the systems, which the weights
+            # ((1 − β)γ, βρ(x)) combine.
             rows = index.rows                                         # over [y, ‖y‖², 1]
             Q = np.zeros((len(rows), W.shape[1]))
             Q[:, np.flatnonzero(iu == ju)] = rows[:, d:d + 1]
@@ -1342,8 +1435,8 @@ def mixture_cache(weights: np.ndarray, means: np.ndarray, covariances: np.ndarra
             Q[:, -1] = rows[:, d + 1]
             cache["one_point"] = (
                 np.ascontiguousarray(np.vstack([W, Q])),
-                np.ascontiguousarray(np.hstack([A_rows, -rate * np.eye(d).reshape(-1, 1)])),
-                np.ascontiguousarray(np.hstack([b_rows, rate * target[:, None]])))
+                np.ascontiguousarray(np.hstack([A_rows, -np.eye(d).reshape(-1, 1)])),
+                np.ascontiguousarray(np.hstack([b_rows, target[:, None]])))
     return cache
 
 
@@ -1398,16 +1491,18 @@ def mixture_velocity(X: np.ndarray, cache: dict) -> np.ndarray:
         out += M[j::d] * XT[j]
     out /= total
     if cache["off_data"] is not None:
-        index, rate, target = cache["off_data"]
+        index, rates, target = cache["off_data"]
         beta = off_data_beta(kernel_sums(F[len(cache["iu"]):-1].T, index))
-        out += beta * (-rate * (XT - target[:, None]) - out)
+        E = XT - target[:, None]
+        rho = off_data_rate(np.sqrt(np.sum(E * E, axis=0)), *rates)
+        out += beta * (-rho * E - out)
     return out.T
 
 
 def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     """:func:`mixture_velocity` for one point (d,), with the fewest array operations.
 
-    With an off-data field, f = Σ_k (1 − β)γ_k(A_k x + b_k) + β(A_0 x + b_0); where β is 1
+    With an off-data field, f = Σ_k (1 − β)γ_k(A_k x + b_k) − βρ(x)(x − x*); where β is 1
     (no support point within its cut-off) the mixture is not evaluated."""
     y = x - cache["center"][:, 0]
     F = np.concatenate((y[cache["iu"]] * y[cache["ju"]], y, _ONE))
@@ -1416,7 +1511,7 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
         logw = cache["W"] @ F
         e = np.exp(logw - logw.max())
         return ((cache["A_rows"] @ e).reshape(d, d) @ x + cache["b_rows"] @ e) / e.sum()
-    index, rate, target = cache["off_data"]
+    index, rates, target = cache["off_data"]
     K = cache["K"]
     if cache["one_point"] is not None:
         W, A_rows, b_rows = cache["one_point"]
@@ -1425,13 +1520,15 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
     else:
         A_rows, b_rows = cache["A_rows"], cache["b_rows"]
         logw, beta = cache["W"] @ F, off_data_beta(kernel_sum_one(y, index))
+    err = x - target
+    rho = float(off_data_rate(math.sqrt(float(err @ err)), *rates))
     if beta == 1.0:
-        return -rate * (x - target)
+        return -rho * err
     e = np.exp(logw - logw.max())
     e *= (1.0 - beta) / e.sum()
     if cache["one_point"] is None:
-        return (A_rows @ e).reshape(d, d) @ x + b_rows @ e - beta * rate * (x - target)
-    e = np.concatenate((e, (beta,)))
+        return (A_rows @ e).reshape(d, d) @ x + b_rows @ e - beta * rho * err
+    e = np.concatenate((e, (beta * rho,)))
     return (A_rows @ e).reshape(d, d) @ x + b_rows @ e
 
 

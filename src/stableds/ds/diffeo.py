@@ -184,11 +184,16 @@ class DiffeoDS(DynamicalSystem):
 
     _needs_paths: ClassVar[bool] = True
     _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio", "off_data": "mixture"}
-    _legacy_state: ClassVar[dict[str, Any]] = LinearMixtureDS.OFF_DATA_LEGACY
+    #: The off-data fields of the mixtures but their distance-dependent rate (the floor
+    #: here is a speed, β(x)ρ/a, not a blend towards −ρ(x)(x − x*)).
+    OFF_DATA_STATE: ClassVar[tuple[str, ...]] = (
+        "off_data_points_", "off_data_widths_", "off_data_rate_")
+    _legacy_state: ClassVar[dict[str, Any]] = {
+        name: LinearMixtureDS.OFF_DATA_LEGACY[name] for name in OFF_DATA_STATE}
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
-        "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE)
+        "speed_floor_", "margin_", *OFF_DATA_STATE)
 
     def __init__(self, *, n_layers: int = 12, n_features: int = 64, bandwidth: float = 0.7,
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,

@@ -58,6 +58,22 @@ min(λ_p, σ_min λ_o) that :attr:`PoseCertificate.rate` reports. σ is a contin
 the state (the clip, ln⁺ and min are continuous, T_p → 0 gives s → σ_max, and w depends on d
 alone), so the coupled field stays continuous; the same holds for ``coupling="arrival"``
 (σ = s). ``coupling="none"`` keeps the two parts independent.
+
+The parts' off-data rate. A certified mixture part (SEDS, LPV-DS) blends, away from its
+demonstrations, into ẋ = −ρ(x)(x − x*), whose rate rises towards the target up to the
+demonstrations' own rate there (:func:`~stableds.ds.base.off_data_rate`): a point model
+then covers its final approach in a fraction of the time the constant rate ρ takes. Inside a
+pose that is what the clock cannot absorb: the calibration weight w leaves σ near 1 until the
+position's last log-distance, and σ only re-times the orientation, within [σ_min, σ_max]. A
+position part that reaches its tolerance several times faster leaves an orientation that
+lags beyond what σ_max recovers in that window (pouring: arrivals 27 % apart from a demo
+start), and an orientation part that does leads the position where w is still small
+(pose6d: 29 %). PoseDS therefore gives both fitted parts the constant off-data rate ρ
+(:func:`~stableds.ds.base.constant_off_data_rate`): both then approach their targets with
+exponential tails of the kind the clock's time-to-go estimates T_p, T_o assume, and the
+arrivals stay within 20 % of each other (figures in ``benchmarks/README.md``, "Coupled
+pose"). Far starts still reach the data at ρ ≥ 3/T. Both certificates still hold (they
+count −ρI alone); model files of earlier versions have parts with the constant rate.
 """
 
 from __future__ import annotations
@@ -73,7 +89,7 @@ from ..exceptions import ModelFileError
 from ..math import quaternion as quat
 from ..math.lyapunov import StabilityCertificate
 from ..pose import PoseDemonstrations
-from .base import DynamicalSystem
+from .base import DynamicalSystem, constant_off_data_rate
 from .learners import fit_certified, learner_spec, make_learner, point_function
 from .quaternion import QuaternionDS, _PoseDataDS
 from .spaces import PoseSpace
@@ -271,6 +287,10 @@ class PoseDS(_PoseDataDS):
         fit_certified(position, position_data, target[:3], "position_learner")
         orientation = QuaternionDS(learner=self.orientation_learner)
         orientation.fit(*orientation_args, attractor=target[3:])
+        # both parts' off-data fields at their constant rate (module docstring)
+        constant_off_data_rate(position)
+        constant_off_data_rate(orientation.learner_)
+        orientation._set_parts(orientation.attractor_, learner=orientation.learner_)
         self._set_parts(target, position=position, orientation=orientation)
 
     def _part_target(self, name: str) -> tuple[type[DynamicalSystem] | None, np.ndarray]:

@@ -48,11 +48,23 @@ detection and isolation" (ICRA 2005) — ḋ̂ = K_O (d − d̂), a first-order 
 bandwidth K_O, computed from measured joint velocities and the commanded torque only
 (:func:`observe_disturbance`, the exact discrete form for the semi-implicit plant step).
 Compared with integral action on e (PID computed torque) it needs no position error, so it
-works in the measured loop; and it estimates the disturbance *now* rather than accumulating
-past errors, so once a push has ended the estimate decays and the DS re-plans from where the
-arm is instead of being pulled back to the pre-push path (an integrator would remember the
-push as error). The bandwidth K_O (``Gains.observer``) sets the trade-off: a load is cancelled
-after a few 1/K_O, and a push shorter than 1/K_O mostly passes (the arm stays compliant to it).
+works in the measured loop. A linear observer, however, remembers a push too: d̂ is a
+low-pass of d, so ∫ d̂ dt = ∫ d dt over any episode after which d̂ is back at zero, and once a
+push has ended the decaying estimate applies the push's whole impulse again, the other way.
+In the measured loop (velocity error ε = q̇ − q̇_d, ε̇ = −K_d ε + M⁻¹(d − d̂)) the transfer
+from d to the arm's drift ∫ε is M⁻¹ s / ((s + K_d)(s + K_O)), zero at s = 0: a push leaves
+no net displacement beside the DS's own motion, and the re-planning from where the push left
+the arm is undone (``benchmarks/README.md``, "Time to target (issue 14)", the thesis arm
+after a push). A load and a contact differ in how suddenly they appear, so the observer
+follows the innovation d − d̂ only up to ±δ per joint (``Gains.observer_contact``), the
+momentum residual read as a contact detector (De Luca & Mattone 2005; Haddadin, De Luca &
+Albu-Schäffer, "Robot collisions: a survey on detection, isolation, and identification",
+IEEE T-RO 2017): a load within δ of the estimate is followed at the full bandwidth, a larger
+step (a payload picked up, a push) at most at K_O·δ N·m/s. A push of duration T then leaves
+at most K_O·δ·T in d̂ and passes, while a payload is still taken out within seconds. The
+bandwidth K_O (``Gains.observer``) sets the rest of the trade-off: a load is cancelled after
+a few 1/K_O.
+
 Anti-windup: d̂ is clamped to ±``Gains.observer_limit`` per joint and the clamped value is the
 observer state, so while a joint is blocked (a contact, a joint limit) the estimate stays
 bounded and recovers at once when the block ends.
@@ -97,6 +109,12 @@ class Gains:
         (the thesis' plain PD computed torque).
     observer_limit : float, default 30.0
         Largest disturbance torque (N·m per joint) the observer compensates (anti-windup clamp).
+    observer_contact : float, default 2.0
+        Innovation bound δ (N·m per joint): the observer follows d − d̂ up to ±δ, a larger
+        residual (a contact, a push) at most at K_O·δ N·m/s (module docstring); ``inf``: the
+        linear observer. At 2 N·m a 60 N push of 0.2 s on the thesis arm leaves 0.7 N·m in
+        the estimate instead of 2.5, and a 1 kg payload is still taken out to ≤ 1 mm
+        (``benchmarks/README.md``, "Time to target (issue 14)").
     limit_avoidance : float, default 5.0
         Gain k_l (1/s) of the null-space joint-limit avoidance (module docstring); only used
         for redundant arms with enforced joint limits; 0 switches it off.
@@ -111,6 +129,7 @@ class Gains:
     posture: float = 2.0
     observer: float = 2.0
     observer_limit: float = 30.0
+    observer_contact: float = 2.0
     limit_avoidance: float = 5.0
     limit_buffer: float = 0.3
 
@@ -127,6 +146,9 @@ class Gains:
         check_positive_float(self.posture, "gains.posture", allow_zero=True)
         check_positive_float(self.observer, "gains.observer", allow_zero=True)
         check_positive_float(self.observer_limit, "gains.observer_limit")
+        if not self.observer_contact > 0:  # inf allowed: the linear observer
+            raise ValueError("gains.observer_contact must be a positive torque (N·m) or inf; "
+                             f"got {self.observer_contact!r}.")
         check_positive_float(self.limit_avoidance, "gains.limit_avoidance", allow_zero=True)
         check_positive_float(self.limit_buffer, "gains.limit_buffer")
 
@@ -174,14 +196,15 @@ def computed_torque(M: np.ndarray, h: np.ndarray, q: np.ndarray, qd: np.ndarray,
 
 def observe_disturbance(estimate: np.ndarray, M: np.ndarray, h: np.ndarray, qd: np.ndarray,
                         qd_next: np.ndarray, tau: np.ndarray, *, gain: float, dt: float,
-                        limit: float) -> np.ndarray:
+                        limit: float, contact: float = np.inf) -> np.ndarray:
     """One step of the disturbance observer (De Luca & Mattone 2005), shape (n,).
 
     Over the step from velocity ``qd`` to ``qd_next`` under the commanded torque ``tau``, the
     disturbance the model (M, h at the step's start) does not explain is
     d = M (q̇_next − q̇)/dt + h − τ — exact for a semi-implicit Euler step of the plant. The
     estimate follows it through the first-order filter ḋ̂ = K_O (d − d̂) discretized exactly,
-    d̂ ← d̂ + (1 − e^{−K_O dt})(d − d̂), then is clamped to ±``limit`` (anti-windup).
+    d̂ ← d̂ + (1 − e^{−K_O dt})·clip(d − d̂, ±``contact``) (the innovation bound δ: a larger
+    residual is a contact, module docstring), then is clamped to ±``limit`` (anti-windup).
 
     Parameters
     ----------
@@ -201,12 +224,14 @@ def observe_disturbance(estimate: np.ndarray, M: np.ndarray, h: np.ndarray, qd: 
         Step (s).
     limit : float
         Clamp (N·m) on every component.
+    contact : float, default inf
+        Innovation bound δ (N·m) on every component; ``inf``: the linear observer.
     """
     if gain == 0.0:
         return np.zeros_like(estimate)
     d = M @ ((qd_next - qd) / dt) + h - tau
     alpha = -np.expm1(-gain * dt)
-    return np.clip(estimate + alpha * (d - estimate), -limit, limit)
+    return np.clip(estimate + alpha * np.clip(d - estimate, -contact, contact), -limit, limit)
 
 
 def _svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

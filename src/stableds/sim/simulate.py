@@ -777,7 +777,8 @@ class _ClosedLoop:
                 status = RolloutStatus.DIVERGED
                 break
             d_hat = observe_disturbance(d_hat, M, h, qd, qd_next, tau, gain=gains.observer,
-                                        dt=cfg.dt, limit=gains.observer_limit)
+                                        dt=cfg.dt, limit=gains.observer_limit,
+                                        contact=gains.observer_contact)
             q, qd = q_next, qd_next
             q_d = q_d + cfg.dt * qd_d
             qd_d_prev = qd_d
@@ -854,7 +855,8 @@ def track_joint_trajectory(arm: Arm, reference: Callable[[float], tuple[Any, Any
             status = RolloutStatus.DIVERGED
             break
         d_hat = observe_disturbance(d_hat, M, h, qd, qd_next, tau, gain=cfg.gains.observer,
-                                    dt=cfg.dt, limit=cfg.gains.observer_limit)
+                                    dt=cfg.dt, limit=cfg.gains.observer_limit,
+                                    contact=cfg.gains.observer_contact)
         q, qd = q_next, qd_next
     arrays = {name: np.array(v) for name, v in rec.items()}
     return JointTrackingRun(times=cfg.dt * np.arange(len(arrays["q"])), status=status,
