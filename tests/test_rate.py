@@ -134,9 +134,11 @@ from stableds.data import load_builtin  # noqa: E402
 from stableds.ds import base  # noqa: E402
 from stableds.ds.base import (  # noqa: E402
     OFF_DATA_CORE,
+    OFF_DATA_NEAR_SHARE,
     OFF_DATA_WIDTH,
     constant_off_data_rate,
     off_data_field,
+    off_data_near_rate,
     off_data_rate,
     off_data_weight,
     support_points,
@@ -337,8 +339,11 @@ def test_constant_off_data_rate_drops_the_distance_dependence(fitted_pair, sshap
     x = sshape.attractor + 0.5 * far.speed / far.near_rate * np.array([0.6, -0.8])
     beta = off_data_weight(x[None], far.points, far.widths)[0]
     if beta == 1.0:
-        np.testing.assert_allclose(const.predict(x), -far.rate * (x - const.attractor_))
-        assert np.linalg.norm(blended.predict(x)) > 2 * np.linalg.norm(const.predict(x))
+        e = x - const.attractor_
+        rho = off_data_rate(np.linalg.norm(e), far.rate, far.speed, far.near_rate)
+        assert rho == far.near_rate > far.rate
+        np.testing.assert_allclose(const.predict(x), -far.rate * e)
+        np.testing.assert_allclose(blended.predict(x), -rho * e)
     # one system less in the certificate (−ρ_near·I), which still holds; files keep it
     cert = const.stability_certificate()
     assert cert.holds and len(cert.max_eigs) == len(blended.stability_certificate().max_eigs) - 1
@@ -349,3 +354,17 @@ def test_constant_off_data_rate_drops_the_distance_dependence(fitted_pair, sshap
     before = plain.predict(X)
     constant_off_data_rate(plain)
     np.testing.assert_array_equal(plain.predict(X), before)
+
+
+def test_fitted_near_rate_is_the_mixtures_own_rate_near_the_target(fitted_pair, sshape):
+    # off the data the field never approaches the target faster than the fitted field does
+    # on the training points nearest it (the plain model has the same mixture)
+    blended, plain = fitted_pair
+    r = np.linalg.norm(sshape.X - sshape.attractor, axis=1)
+    near = sshape.X[np.argsort(r, kind="stable")[:int(np.ceil(OFF_DATA_NEAR_SHARE * len(r)))]]
+    far = blended.off_data_field_
+    expected = off_data_near_rate(near, plain.predict(near), sshape.attractor, far.rate)
+    assert far.near_rate == pytest.approx(expected, rel=1e-9)
+    demos_rate = off_data_near_rate(near, sshape.X_dot[np.argsort(r, kind="stable")[
+        :len(near)]], sshape.attractor, far.rate)
+    assert far.near_rate != pytest.approx(demos_rate, rel=1e-6)  # not the demos' velocities

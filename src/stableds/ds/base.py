@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -822,9 +822,9 @@ OFF_DATA_GAIN = 10.0
 #: (:func:`duration_margin`, 0.3 / T): 3 / T, so that a start 50 tolerances away needs
 #: at most ln(50)/3 ≈ 1.3 T on it ...
 OFF_DATA_RATE = 10.0
-#: ... and near the target it is raised towards the demonstrations' own rate there: the median
-#: of ‖ẋ‖ / ‖x − x*‖ over this share of the training points nearest the target (see
-#: :func:`off_data_rate`).
+#: ... and near the target it is raised towards the fitted field's own rate there: the median
+#: of ‖f(x)‖ / ‖x − x*‖ over this share of the training points nearest the target (see
+#: :func:`off_data_rate`, :func:`off_data_near_rate`).
 OFF_DATA_NEAR_SHARE = 0.2
 #: Settings of ``off_data``: blend towards the contracting linear system off the
 #: demonstrations, or the mixture's own field everywhere (the field before issue 14).
@@ -843,8 +843,8 @@ class OffDataField:
     β(x) = exp(−G·Σ_m exp(−‖x − p_m‖² / 2h_m²)) over the support ``points`` p_m (M, d) and
     their ``widths`` h_m (M,) (see :func:`off_data_weight`), and the rate
     ρ(x) = clip(``speed`` / ‖x − x*‖, ``rate``, ``near_rate``) (:func:`off_data_rate`):
-    ``rate`` far away, the demonstrations' RMS ``speed`` in between, their own rate near the
-    target. ``speed`` = 0 (files written before it existed) is the constant rate.
+    ``rate`` far away, the demonstrations' RMS ``speed`` in between, the fitted field's rate
+    near the target. ``speed`` = 0 (files written before it existed) is the constant rate.
     """
 
     points: np.ndarray
@@ -852,6 +852,10 @@ class OffDataField:
     rate: float
     speed: float = 0.0
     near_rate: float = 0.0
+    #: Fit time only (not model state): the training points nearest the target, at which
+    #: :meth:`LinearMixtureDS._set_mixture` sets ``near_rate`` to the fitted mixture's own rate
+    #: (:func:`off_data_near_rate`).
+    near_points: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def fastest_rate(self) -> float:
@@ -865,7 +869,7 @@ def off_data_rate(distance: Any, rate: float, speed: float, near_rate: float) ->
     Why: a constant rate is either slow near the target (a start that reaches the target
     from a side no demonstration came from creeps the last stretch at ρ) or fast far away.
     Off the data the field therefore moves at the demonstrations' RMS speed, at least at
-    rate ρ (far away, where ρr is larger) and at most at the demonstrations' own rate near
+    rate ρ (far away, where ρr is larger) and at most at the fitted field's own rate near
     the target (close to it, where speed / r grows without bound). ρ(r) lies between two
     rates that both meet the certificate's margin, so −ρ(r)(x − x*) is a convex combination
     of −ρI and −ρ_near·I, both counted in :meth:`LinearMixtureDS.field_systems`.
@@ -886,6 +890,17 @@ def off_data_rate(distance: Any, rate: float, speed: float, near_rate: float) ->
     top = max(rate, near_rate)
     with np.errstate(divide="ignore"):
         return np.minimum(np.maximum(speed / np.asarray(distance, dtype=float), rate), top)
+
+
+def off_data_near_rate(points: np.ndarray, velocities: np.ndarray, attractor: np.ndarray,
+                       rate: float) -> float:
+    """ρ_near = max(ρ, median of ‖v_i‖ / ‖p_i − x*‖): the rate the velocities ``velocities``
+    (n, d) contract at the points ``points`` (n, d), at least ``rate``; ``rate`` if n = 0."""
+    r = np.linalg.norm(points - attractor, axis=1)
+    keep = r > 0
+    if not np.any(keep):
+        return float(rate)
+    return max(float(rate), float(np.median(np.linalg.norm(velocities[keep], axis=1) / r[keep])))
 
 
 def constant_off_data_rate(model: Any) -> None:
@@ -978,7 +993,11 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
     needs ρ ≥ margin / (2 λ_min(P)); it is set to at least margin / λ_min(P). Nearer the
     target the field moves at the RMS speed, up to the near rate ρ_near ≥ ρ, the median of
     ‖ẋ‖ / ‖x − x*‖ over the ``OFF_DATA_NEAR_SHARE`` of the training points nearest the target
-    (:func:`off_data_rate`); −ρ_near·I meets the margin since ρ_near ≥ ρ. Since every
+    (:func:`off_data_rate`, :func:`off_data_near_rate`); a mixture that takes the field
+    (:meth:`LinearMixtureDS._set_mixture`) replaces ẋ by its own velocities there, so that off
+    the data the field never approaches the target faster than the fitted field does on the
+    data (a start that crosses the tube's edge near the target — a tracking error, a push —
+    keeps its time to go). −ρ_near·I meets the margin since ρ_near ≥ ρ. Since every
     convex combination of systems that satisfy A_kᵀP + PA_k ⪯ −ε I satisfies it too, the
     blend keeps the certificate (Khansari-Zadeh & Billard 2011, "Learning Stable Nonlinear
     Dynamical Systems With Gaussian Mixture Models"; Figueroa & Billard 2018, "A
@@ -1012,11 +1031,10 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
     r = np.linalg.norm(E, axis=1)
     order = np.argsort(r, kind="stable")
     near = order[r[order] > 0][:max(1, int(np.ceil(OFF_DATA_NEAR_SHARE * len(r))))]
-    near_rate = (max(rate, float(np.median(np.linalg.norm(X_dot[near], axis=1) / r[near])))
-                 if len(near) else rate)
     points, widths = support_points(X, attractor, s_x, width=width)
     return OffDataField(points=points, widths=widths, rate=rate, speed=s_v,
-                        near_rate=near_rate)
+                        near_rate=off_data_near_rate(X[near], X_dot[near], attractor, rate),
+                        near_points=X[near])
 
 
 def off_data_weight(X: np.ndarray, points: np.ndarray, widths: np.ndarray) -> np.ndarray:
@@ -1300,6 +1318,16 @@ class LinearMixtureDS(DynamicalSystem, abstract=True):
             self.off_data_rate_ = 0.0 if off_data is None else float(off_data.rate)
             self.off_data_speed_ = 0.0 if off_data is None else float(off_data.speed)
             self.off_data_near_rate_ = 0.0 if off_data is None else float(off_data.near_rate)
+            if off_data is not None and off_data.speed > 0 and off_data.near_points is not None:
+                # near the target the field off the data contracts at the fitted mixture's own
+                # rate there, not the demonstrations' (which a loose fit does not reproduce):
+                # a start that drifts across the tube's edge keeps its time to go
+                plain = mixture_cache(weights, means, covariances, A, b,
+                                      temperature=float(temperature))
+                near = np.asarray(off_data.near_points, dtype=float)
+                self.off_data_near_rate_ = off_data_near_rate(
+                    near, mixture_velocity(near, plain), np.asarray(attractor, dtype=float),
+                    float(off_data.rate))
         self.weights_ = np.asarray(weights, dtype=float)
         self.means_ = np.asarray(means, dtype=float)
         self.covariances_ = np.asarray(covariances, dtype=float)

@@ -61,7 +61,7 @@ alone), so the coupled field stays continuous; the same holds for ``coupling="ar
 
 The parts' off-data rate. A certified mixture part (SEDS, LPV-DS) blends, away from its
 demonstrations, into ẋ = −ρ(x)(x − x*), whose rate rises towards the target up to the
-demonstrations' own rate there (:func:`~stableds.ds.base.off_data_rate`): a point model
+fitted field's own rate there (:func:`~stableds.ds.base.off_data_rate`): a point model
 then covers its final approach in a fraction of the time the constant rate ρ takes. Inside a
 pose that is what the clock cannot absorb: the calibration weight w leaves σ near 1 until the
 position's last log-distance, and σ only re-times the orientation, within [σ_min, σ_max]. A
