@@ -337,13 +337,12 @@ def test_constant_off_data_rate_drops_the_distance_dependence(fitted_pair, sshap
     assert got.speed == 0.0 and got.fastest_rate == got.rate == far.rate
     # near the target, off the data, the field contracts at ρ instead of up to ρ_near
     x = sshape.attractor + 0.5 * far.speed / far.near_rate * np.array([0.6, -0.8])
-    beta = off_data_weight(x[None], far.points, far.widths)[0]
-    if beta == 1.0:
-        e = x - const.attractor_
-        rho = off_data_rate(np.linalg.norm(e), far.rate, far.speed, far.near_rate)
-        assert rho == far.near_rate > far.rate
-        np.testing.assert_allclose(const.predict(x), -far.rate * e)
-        np.testing.assert_allclose(blended.predict(x), -rho * e)
+    assert off_data_weight(x[None], far.points, far.widths)[0] == 1.0  # off the data
+    e = x - const.attractor_
+    rho = off_data_rate(np.linalg.norm(e), far.rate, far.speed, far.near_rate)
+    assert rho == far.near_rate > far.rate
+    np.testing.assert_allclose(const.predict(x), -far.rate * e)
+    np.testing.assert_allclose(blended.predict(x), -rho * e)
     # one system less in the certificate (−ρ_near·I), which still holds; files keep it
     cert = const.stability_certificate()
     assert cert.holds and len(cert.max_eigs) == len(blended.stability_certificate().max_eigs) - 1
