@@ -215,13 +215,17 @@ class DiffeoDS(DynamicalSystem):
 
     _needs_paths: ClassVar[bool] = True
     _legacy_params: ClassVar[dict[str, Any]] = {"speed_model": "ratio", "off_data": "mixture"}
-    # off_data_speed_ = 0: no cap on the floor's speed (files written before the cap)
-    _legacy_state: ClassVar[dict[str, Any]] = {**LinearMixtureDS.OFF_DATA_LEGACY,
-                                               "off_data_speed_": 0.0}
+    #: The mixtures' off-data fields but the near rate: the floor here is a latent speed
+    #: β(x)ρ/a, not a blend towards −ρ(x)(x − x*), and ``off_data_speed_`` caps its physical
+    #: speed (0, files written before the cap: no cap).
+    OFF_DATA_STATE: ClassVar[tuple[str, ...]] = (
+        "off_data_points_", "off_data_widths_", "off_data_rate_", "off_data_speed_")
+    _legacy_state: ClassVar[dict[str, Any]] = {
+        name: LinearMixtureDS.OFF_DATA_LEGACY[name] for name in OFF_DATA_STATE}
     _state_attributes: ClassVar[tuple[str, ...]] = (
         "attractor_", "scale_", "conditioners_", "frequencies_", "phases_", "weights_",
         "gain_", "speed_centers_", "speed_radius_", "speed_weights_", "speed_offset_",
-        "speed_floor_", "margin_", *LinearMixtureDS.OFF_DATA_STATE, "off_data_speed_")
+        "speed_floor_", "margin_", *OFF_DATA_STATE)
 
     def __init__(self, *, n_layers: int | str = "auto", n_features: int = 64,
                  bandwidth: float | str = "auto",
