@@ -112,9 +112,8 @@ class Gains:
     observer_contact : float, default 2.0
         Innovation bound δ (N·m per joint): the observer follows d − d̂ up to ±δ, a larger
         residual (a contact, a push) at most at K_O·δ N·m/s (module docstring); ``inf``: the
-        linear observer. At 2 N·m a 60 N push of 0.2 s on the thesis arm leaves 0.7 N·m in
-        the estimate instead of 2.5, and a 1 kg payload is still taken out to ≤ 1 mm
-        (``benchmarks/README.md``, "Time to target (issue 14)").
+        linear observer. Chosen so that a push passes while an unmodelled payload is still
+        taken out (measurements: ``benchmarks/README.md``, "Time to target (issue 14)").
     limit_avoidance : float, default 5.0
         Gain k_l (1/s) of the null-space joint-limit avoidance (module docstring); only used
         for redundant arms with enforced joint limits; 0 switches it off.
