@@ -888,6 +888,8 @@ def off_data_rate(distance: Any, rate: float, speed: float, near_rate: float) ->
     if speed <= 0.0:
         return rate + 0.0 * distance
     top = max(rate, near_rate)
+    if isinstance(distance, float):  # one point: the same clip without an array round trip
+        return top if distance * top <= speed else max(speed / distance, rate)
     with np.errstate(divide="ignore"):
         return np.minimum(np.maximum(speed / np.asarray(distance, dtype=float), rate), top)
 
@@ -1549,7 +1551,7 @@ def mixture_velocity_single(x: np.ndarray, cache: dict) -> np.ndarray:
         A_rows, b_rows = cache["A_rows"], cache["b_rows"]
         logw, beta = cache["W"] @ F, off_data_beta(kernel_sum_one(y, index))
     err = x - target
-    rho = float(off_data_rate(math.sqrt(float(err @ err)), *rates))
+    rho = off_data_rate(math.sqrt(float(err @ err)), *rates)
     if beta == 1.0:
         return -rho * err
     e = np.exp(logw - logw.max())
