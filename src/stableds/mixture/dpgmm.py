@@ -36,7 +36,11 @@ class DPGMM:
         d + 1 points by hard assignment) are pruned and the weights renormalized.
     reg_covar : float, default 1e-6
         Added to each covariance diagonal, relative to the mean data variance.
-    max_iter : int, default 500
+    max_iter : int, default 1500
+        Variational iterations. Densely sampled trajectories make the bound creep for long
+        after the partition has settled; the default lets every LASA shape converge
+        (``benchmarks/README.md``, "Dirichlet-process GMM baseline"), so the baseline's
+        happy path carries no ConvergenceWarning.
     n_init : int, default 1
         Variational restarts (the best lower bound is kept).
     random_state : None, int or numpy Generator, default 0
@@ -53,7 +57,7 @@ class DPGMM:
     """
 
     def __init__(self, *, n_components: int = 20, weight_concentration_prior: float | None = None,
-                 min_weight: float = 0.01, reg_covar: float = 1e-6, max_iter: int = 500,
+                 min_weight: float = 0.01, reg_covar: float = 1e-6, max_iter: int = 1500,
                  n_init: int = 1, random_state: Any = 0) -> None:
         self.n_components = n_components
         self.weight_concentration_prior = weight_concentration_prior
