@@ -440,3 +440,12 @@ def test_off_data_floor_brings_every_grid_start_in_quickly():
     assert added.max() > 0.5 * top
     with pytest.raises(ValueError, match="off_data must be one of 'contract', 'mixture'"):
         DiffeoDS(**SMALL, off_data="blend").fit(demos)
+
+
+def test_capped_floor_is_one_rule_for_one_point_and_batches():
+    from stableds.math.diffeo import capped_floor
+    w = np.array([0.0, 0.5, 2.0, 10.0])
+    out = capped_floor(3.0, 4.0, w)
+    np.testing.assert_allclose(out, [3.0, 3.0, 2.0, 0.4])          # min(extra, cap / ‖W‖)
+    assert [capped_floor(3.0, 4.0, float(v)) for v in w] == pytest.approx(out.tolist())
+    np.testing.assert_array_equal(capped_floor(3.0, 0.0, w), np.full(4, 3.0))   # no cap

@@ -36,6 +36,7 @@ from ..demos import Demonstrations
 from ..exceptions import ModelFileError
 from ..math.diffeo import (
     CouplingMaps,
+    capped_floor,
     coupling_forward,
     coupling_structure_error,
     cover_centers,
@@ -370,10 +371,8 @@ class DiffeoDS(DynamicalSystem):
         beta = off_data_beta(kernel_sums(U, self._off_index))
         if self._off_cap <= 0.0:
             return self._off_speed * beta
-        w = np.sqrt(np.einsum("nd,nd->n", W, W))
-        cap = np.full(len(w), np.inf)
-        np.divide(self._off_cap, w, out=cap, where=w > 0)
-        return beta * np.minimum(self._off_speed, cap)
+        return beta * capped_floor(self._off_speed, self._off_cap,
+                                   np.sqrt(np.einsum("nd,nd->n", W, W)))
 
     def _field(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """s(u) (n,) and J_φ⁻¹(φ(u) − z*) (n, d) at normalized points (n, d)."""

@@ -319,6 +319,22 @@ def distance_multiplier(E: np.ndarray, W: np.ndarray) -> np.ndarray:
     return out
 
 
+def capped_floor(extra: float, cap: float, w_norm: float | np.ndarray) -> float | np.ndarray:
+    """min(``extra``, ``cap`` / ‖W‖): a term ≥ 0 added to the speed factor s whose own
+    share of the speed, ℓa·extra·‖W‖ (W = J_φ⁻¹(φ(u) − z*)), stays below ℓa·``cap``.
+
+    ``cap`` ≤ 0 means no cap; where ‖W‖ = 0 (the attractor) ``extra`` is kept. ``w_norm`` is
+    one float (the one-point path, no array round trip) or an array (n,) (the batch path);
+    the result has its form. Used for the learner's off-data floor (``DiffeoDS``).
+    """
+    if isinstance(w_norm, float):
+        return cap / w_norm if cap > 0.0 and extra * w_norm > cap else extra
+    out = np.full(np.shape(w_norm), float(extra))
+    if cap > 0.0:
+        np.divide(cap, w_norm, out=out, where=extra * w_norm > cap)
+    return out
+
+
 def pullback_velocity(U: np.ndarray, maps: CouplingMaps | list, latent_target: np.ndarray,
                       gain: float, speed: np.ndarray | None = None) -> np.ndarray:
     """u̇ = s(u) J_φ(u)⁻¹ (−a (φ(u) − z*)) for normalized points (n, d).
@@ -610,8 +626,7 @@ def _speed_times(field: PointField, u: list[float], w: list[float], e: list[floa
         if nw > 0:
             if field.distance:
                 mu = math.sqrt(sum(v * v for v in e)) / nw
-            if extra_cap > 0.0 and extra * nw > extra_cap:
-                extra = extra_cap / nw
+            extra = capped_floor(extra, extra_cap, nw)
     c = -field.gain * (field.floor + math.exp(sigma) * mu + extra)
     return [c * v for v in w]
 
