@@ -13,8 +13,9 @@ weight's exponent p (``stableds.ds.pose.CLOCK_WEIGHT_POWER``) from the demo star
 ``--part-settings`` refits each dataset with the orientation part's and then the position
 part's LPV-DS under off_data ∈ {"contract", "mixture"} × temperature ∈ {"auto", 1} (the other
 part at the defaults) and prints gap and accuracy for ``coupling="time"`` and ``"none"``;
-``--tube-widths`` refits the orientation part (temperature 1) with the off-data tube's
-relative width ``stableds.ds.base.OFF_DATA_WIDTH`` set to each W (also the far-start gaps).
+``--tube-widths`` refits the pose DS (orientation part at temperature 1) with the off-data
+tube's relative width ``stableds.ds.base.OFF_DATA_WIDTH`` set to each W for both parts (also
+the far-start gaps).
 
 Prints
 * fit time of PoseDS (default learners, or small fixed-K learners with --quick);
@@ -193,11 +194,11 @@ def part_settings_section(demos) -> None:
 
 
 def tube_width_section(demos, widths: list[float]) -> None:
-    """The orientation part's off-data tube width (``stableds.ds.base.OFF_DATA_WIDTH``)."""
+    """Both parts' off-data tube width (``stableds.ds.base.OFF_DATA_WIDTH``, read per fit)."""
     default = ds_base.OFF_DATA_WIDTH
     try:
         for width in widths:
-            ds_base.OFF_DATA_WIDTH = width  # read by the fit (support_widths)
+            ds_base.OFF_DATA_WIDTH = width  # read by every fit (ds.base.support_widths)
             model = PoseDS(orientation_learner=LPVDS(constraint="qlf", temperature=1.0))
             model.fit(demos)
             print(f"orientation tube width {width:g} "

@@ -180,6 +180,21 @@ def test_support_widths_narrow_towards_the_target():
     np.testing.assert_allclose(widths, OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale))
 
 
+def test_the_tube_width_is_read_when_the_field_is_built(monkeypatch):
+    # a study that sets OFF_DATA_WIDTH (bench_pose --tube-widths) must reach the fit: the
+    # default is read at call time, not bound at import
+    X = _curve()
+    narrow, _ = _support(X)
+    monkeypatch.setattr(base, "OFF_DATA_WIDTH", 4 * OFF_DATA_WIDTH)
+    wide, widths = _support(X)
+    assert len(wide) < len(narrow)
+    r = np.linalg.norm(wide, axis=1)
+    scale = float(np.sqrt(np.mean(np.sum(X ** 2, axis=1))))
+    np.testing.assert_allclose(widths, 4 * OFF_DATA_WIDTH * np.maximum(r, OFF_DATA_CORE * scale))
+    field = base.off_data_field(X, -X, np.zeros(2), margin=1e-3)
+    assert len(field.points) == len(wide)
+
+
 def test_off_data_weight_vanishes_on_the_data_and_is_one_far_away():
     X = _curve()
     pts, widths = _support(X)

@@ -927,14 +927,19 @@ def constant_off_data_rate(model: Any) -> None:
 
 
 def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float, *,
-                   width: float = OFF_DATA_WIDTH) -> np.ndarray:
-    """h(p) = ``width`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,)."""
+                   width: float | None = None) -> np.ndarray:
+    """h(p) = ``width`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,).
+
+    ``width=None`` reads the module's ``OFF_DATA_WIDTH`` at call time (not at import), so
+    that a study that sets it (``benchmarks/bench_pose.py --tube-widths``) reaches every fit.
+    """
+    width = OFF_DATA_WIDTH if width is None else width
     r = np.linalg.norm(points - attractor, axis=1)
     return width * np.maximum(r, OFF_DATA_CORE * scale)
 
 
 def support_points(X: np.ndarray, attractor: np.ndarray, scale: float, *,
-                   width: float = OFF_DATA_WIDTH) -> tuple[np.ndarray, np.ndarray]:
+                   width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Training points thinned so that every one lies within the width of a kept one.
 
     Greedy, nearest the target first: a point is kept when no kept point p lies within
@@ -947,8 +952,9 @@ def support_points(X: np.ndarray, attractor: np.ndarray, scale: float, *,
     attractor : ndarray (d,)
     scale : float
         R > 0, the RMS distance of the training points to the attractor.
-    width : float, default ``OFF_DATA_WIDTH``
-        The tube's width relative to the distance to x* (:func:`support_widths`).
+    width : float, optional
+        The tube's width relative to the distance to x* (:func:`support_widths`); default
+        ``OFF_DATA_WIDTH``, read at call time.
 
     Returns
     -------
@@ -986,7 +992,7 @@ def support_points(X: np.ndarray, attractor: np.ndarray, scale: float, *,
 def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
                    margin: float, P: np.ndarray | None = None,
                    demos: Demonstrations | None = None,
-                   width: float = OFF_DATA_WIDTH) -> OffDataField:
+                   width: float | None = None) -> OffDataField:
     """The certified off-data field of a QLF / P-QLF mixture fitted on (X, X_dot).
 
     The far rate is the demonstrations' own, ρ = RMS speed / RMS distance to x*, or
@@ -1017,8 +1023,9 @@ def off_data_field(X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray, *,
         Lyapunov matrix; None is the identity (QLF).
     demos : Demonstrations, optional
         Their longest duration T (see :func:`duration_margin`).
-    width : float, default ``OFF_DATA_WIDTH``
-        The support tube's width (:func:`support_points`).
+    width : float, optional
+        The support tube's width (:func:`support_points`); default ``OFF_DATA_WIDTH``, read
+        at call time.
 
     Returns
     -------
