@@ -39,7 +39,7 @@ def as_float_array(value: Any, name: str, *, ndim: int | tuple[int, ...] | None 
             )
     if not allow_empty and arr.size == 0:
         raise DataError(f"{name} is empty (shape {arr.shape}); pass at least one sample.")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise DataError(
             f"{name} contains {bad} NaN or infinite value(s); remove or interpolate them "
@@ -103,7 +103,9 @@ def check_random_state(seed: Any) -> np.random.Generator:
 
 def check_is_fitted(model: Any, attributes: tuple[str, ...] = ("attractor_",)) -> None:
     """Raise :class:`NotFittedError` unless ``model`` has every learned attribute."""
-    if not all(hasattr(model, a) for a in attributes):
+    state = getattr(model, "__dict__", {})
+    if not all(map(state.__contains__, attributes)) and not all(
+            hasattr(model, a) for a in attributes):
         raise NotFittedError(
             f"This {type(model).__name__} is not fitted yet; call fit(demos) before using it."
         )

@@ -20,6 +20,7 @@ model can follow demonstrations that turn around the attractor.
 from __future__ import annotations
 
 import time
+from operator import mul
 from typing import Any, ClassVar
 
 import numpy as np
@@ -54,7 +55,7 @@ from ..math.diffeo import (
     speed_field,
     speed_lower_bound,
 )
-from ..math.kernel_sum import kernel_sum_one, kernel_sums
+from ..math.kernel_sum import kernel_sums, truncated_sum
 from ..math.lyapunov import StabilityCertificate
 from .base import (
     CHUNK,
@@ -359,6 +360,14 @@ class DiffeoDS(DynamicalSystem):
         if len(self.off_data_points_):
             pts = (self.off_data_points_ - self.attractor_) / self.scale_
             self._off_index = off_data_index(pts, self.off_data_widths_ / self.scale_)
+        # predict's one point: a single product with (u, 1, ‖u‖²) gives the bumps' q² and the
+        # exponents of β's kernel sum (KernelSumIndex.rows, its last two columns swapped);
+        # the support is small (tens of points), so all of it is evaluated (the same S_c)
+        self._origin = self.attractor_.tolist()
+        self._point_rows = self._point_field.bump_table
+        if self._off_index is not None:
+            self._point_rows = np.vstack([self._point_rows,
+                                          self._off_index.rows[:, [*range(d), d + 1, d]]])
         self._off_speed = self.off_data_rate_ / self.gain_
         # v_cap / (ℓ a): the floor adds at most this over ‖J_φ⁻¹E‖ to s (0: no cap)
         self._off_cap = self.off_data_speed_ / (self.scale_ * self.gain_)
@@ -385,14 +394,16 @@ class DiffeoDS(DynamicalSystem):
     def _predict(self, X: np.ndarray) -> np.ndarray:
         if len(X) <= POINT_BATCH:
             scale, field, index = self.scale_, self._point_field, self._off_index
-            att = self.attractor_.tolist()
+            table, n_bumps, origin = self._point_rows, len(field.weights), self._origin
             rows = []
             for x in X.tolist():
-                u = [(xi - ai) / scale for xi, ai in zip(x, att, strict=True)]
-                beta = 0.0 if index is None else off_data_beta(kernel_sum_one(np.array(u), index))
+                u = [(xi - ai) / scale for xi, ai in zip(x, origin, strict=True)]
+                z = table.dot([*u, 1.0, sum(map(mul, u, u))])
+                beta = 0.0 if index is None else off_data_beta(truncated_sum(z[n_bumps:], index))
                 rows.append([scale * v for v in point_velocity(
-                    field, u, extra=self._off_speed * beta, extra_cap=self._off_cap * beta)])
-            return np.array(rows).reshape(X.shape)
+                    field, u, extra=self._off_speed * beta, extra_cap=self._off_cap * beta,
+                    bumps=z[:n_bumps])])
+            return np.array(rows)
         out = np.empty_like(X)
         for start in range(0, len(X), CHUNK):
             s, W = self._field((X[start:start + CHUNK] - self.attractor_) / self.scale_)

@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 from array import array
 from dataclasses import dataclass, replace
+from operator import mul
 
 import numpy as np
 
@@ -96,9 +97,14 @@ __all__ = [
 
 def wendland(u: np.ndarray) -> np.ndarray:
     """ρ(u) = (1 − u)⁴(4u + 1) for 0 ≤ u < 1, 0 for u ≥ 1 (values in [0, 1], ρ(0) = 1)."""
-    s = np.maximum(1.0 - u, 0.0)
-    s2 = s * s
-    return s2 * s2 * (4.0 * u + 1.0)
+    s = 1.0 - u
+    np.maximum(s, 0.0, out=s)
+    s *= s
+    s *= s
+    t = 4.0 * u
+    t += 1.0
+    s *= t
+    return s
 
 
 @dataclass(frozen=True)
@@ -377,9 +383,9 @@ class PointField:
         (t(s), t'(s)); A stacks ω‖ω over (β + π/2)‖β, so one sine gives cos and sin
         (cos x = sin(x + π/2)), and W = [[√(2/M) θ, 0], [0, −√(2/M) ω θ]]. ``table`` is
         (s₀, 1/h, n, rows): on [s₀, s₀ + n h) row i (8(d − 1) floats of the flat array
-        ``rows``, from 8(d − 1)i) holds the cubic Hermite coefficients of t_j for each other
-        coordinate j, then those of t_j', on [s₀ + ih, s₀ + (i+1)h] in f = (s − s₀)/h − i
-        (:data:`TABLE_STEP`); None: the layer is always evaluated exactly.
+        ``rows``, from 8(d − 1)i) holds, for each other coordinate j in turn, the 4 cubic
+        Hermite coefficients of t_j and then the 4 of t_j', on [s₀ + ih, s₀ + (i+1)h] in
+        f = (s − s₀)/h − i (:data:`TABLE_STEP`); None: the layer is always evaluated exactly.
     latent_target : tuple of float
         z* = φ(0).
     gain : float
@@ -406,16 +412,25 @@ class PointField:
         return self._flat()[0]
 
     @property
-    def reversed_conditioners(self) -> tuple:
-        """k_L, …, k_1."""
+    def flat_layers(self) -> tuple:
+        """The d-D loop's per-layer (k, others, s₀, 1/h, n, rows, 8(d − 1), A, W)."""
         return self._flat()[1]
+
+    @property
+    def reversed_layers(self) -> tuple:
+        """(k_l, its other coordinates reversed) for l = L, …, 1."""
+        return self._flat()[2]
 
     def _flat(self) -> tuple:
         cached = self.__dict__.get("_flat_cache")
         if cached is None:
-            cached = (tuple((k, *(t if t is not None else (0.0, 0.0, 0, array("d"))), A, W)
-                            for k, _, A, W, t in self.layers),
-                      tuple(layer[0] for layer in reversed(self.layers)))
+            no_table = (0.0, 0.0, 0, array("d"))
+            planar = tuple((k, *(t if t is not None else no_table), A, W)
+                           for k, _, A, W, t in self.layers)
+            flat = tuple((k, others, *(t if t is not None else no_table), 8 * len(others), A, W)
+                         for k, others, A, W, t in self.layers)
+            cached = (planar, flat,
+                      tuple((k, others[::-1]) for k, others, *_ in reversed(self.layers)))
             object.__setattr__(self, "_flat_cache", cached)
         return cached
 
@@ -443,9 +458,9 @@ def _layer_table(omega: np.ndarray, phase: np.ndarray, theta: np.ndarray,
     th = theta[:, list(others)]
     t, t1 = cos @ th, -(sin * omega) @ th              # t, t'
     t2 = -(cos * omega ** 2) @ th                      # t''
-    rows = np.concatenate([_hermite_rows(t, t1, h), _hermite_rows(t1, t2, h)], axis=2)
     # per row: for each other coordinate the 4 coefficients of t, then the 4 of t'
-    rows = np.concatenate([rows[:, :, :4], rows[:, :, 4:]], axis=1).reshape(n, -1)
+    rows = np.concatenate([_hermite_rows(t, t1, h), _hermite_rows(t1, t2, h)],
+                          axis=2).reshape(n, -1)
     return (float(lo), 1.0 / h, n, array("d", rows.ravel()))   # 8 bytes a coefficient
 
 
@@ -497,7 +512,7 @@ def point_field(maps: CouplingMaps, latent_target: np.ndarray, gain: float,
 
 
 def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0,
-                   extra_cap: float = 0.0) -> list[float]:
+                   extra_cap: float = 0.0, bumps: np.ndarray | None = None) -> list[float]:
     """u̇ = −a s(u) J_φ(u)⁻¹ (φ(u) − z*) at one normalized point, as a list of d floats.
 
     The same field as :func:`pullback_velocity` with :func:`speed_field` (equal up to
@@ -518,114 +533,104 @@ def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0,
     extra_cap : float, default 0
         If > 0, ``extra`` is lowered to at most ``extra_cap`` / ‖J_φ⁻¹E‖, so that the speed
         it adds, a ``extra`` ‖J_φ⁻¹E‖, stays below a ``extra_cap`` (still ≥ 0).
+    bumps : ndarray (P,), optional
+        q_j² = :attr:`PointField.bump_table` @ (u, 1, ‖u‖²), where the caller took it in one
+        product with rows of its own; computed here when omitted. Overwritten.
     """
     if len(u) == 2:
         w, e = _planar_pullback(field, u)
     else:
         w, e = _pullback(field, u)
-    return _speed_times(field, u, w, e, extra, extra_cap)
+    return _speed_times(field, u, w, e, extra, extra_cap, bumps)
 
 
 def _planar_pullback(field: PointField, u: list[float]) -> tuple[list[float], list[float]]:
     """(J_φ⁻¹E, E) at one point in 2-D: :func:`_pullback` with the two coordinates in
-    locals (each layer shifts the one it does not condition on)."""
+    locals (each layer shifts the one it does not condition on), and J_φ⁻¹ = J_1⁻¹ ⋯ J_L⁻¹
+    accumulated as a 2 × 2 matrix m during the same pass (m ← m J_l⁻¹: with
+    J_l⁻¹ = I − t_l' e_kᵀ, column k of m loses t_l' times the other column)."""
     y0, y1 = u
-    slopes = []
-    push = slopes.append
+    m00 = m11 = 1.0
+    m01 = m10 = 0.0
     for k, s0, inv_h, n, rows, A, W in field.planar:
         s = y1 if k else y0
         x = (s - s0) * inv_h
         if 0.0 <= x < n:
             i = int(x)
-            f = x - i
-            b = 8 * i
-            push(rows[b + 4] + f * (rows[b + 5] + f * (rows[b + 6] + f * rows[b + 7])))
-            t = rows[b] + f * (rows[b + 1] + f * (rows[b + 2] + f * rows[b + 3]))
-            if k:
-                y0 += t
-            else:
-                y1 += t
-            continue
-        a = np.array((s, 1.0)).dot(A)
-        np.sin(a, out=a)
-        r = a.dot(W).tolist()
-        if k:
-            y0 += r[0]
-            push(r[2])
+            x -= i
+            a0, a1, a2, a3, c0, c1, c2, c3 = rows[8 * i:8 * i + 8]
+            t = a0 + x * (a1 + x * (a2 + x * a3))
+            v = c0 + x * (c1 + x * (c2 + x * c3))
         else:
-            y1 += r[1]
-            push(r[3])
+            a = np.array((s, 1.0)).dot(A)
+            np.sin(a, out=a)
+            r = a.dot(W).tolist()
+            t, v = (r[0], r[2]) if k else (r[1], r[3])
+        if k:
+            y0 += t
+            m01 -= v * m00
+            m11 -= v * m10
+        else:
+            y1 += t
+            m00 -= v * m01
+            m10 -= v * m11
     z0, z1 = field.latent_target
     e0, e1 = y0 - z0, y1 - z1
-    w0, w1 = e0, e1
-    for k, v in zip(field.reversed_conditioners, reversed(slopes), strict=True):
-        if k:
-            w0 -= v * w1
-        else:
-            w1 -= v * w0
-    return [w0, w1], [e0, e1]
+    return [m00 * e0 + m01 * e1, m10 * e0 + m11 * e1], [e0, e1]
 
 
 def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[float]]:
     """(J_φ⁻¹E, E), E = φ(u) − z*, at one point (d floats each)."""
     y = list(u)
+    d = len(y)
     slopes = []
-    for k, others, A, W, table in field.layers:
-        if table is not None:
-            s0, inv_h, n, rows = table
-            x = (y[k] - s0) * inv_h
-            if 0.0 <= x < n:
-                i = int(x)
-                f = x - i
-                q = len(others)
-                row = 8 * q * i
-                sl = []
-                for m, j in enumerate(others):
-                    b, g = row + 4 * m, row + 4 * (q + m)
-                    c = rows
-                    y[j] += c[b] + f * (c[b + 1] + f * (c[b + 2] + f * c[b + 3]))
-                    sl.append(c[g] + f * (c[g + 1] + f * (c[g + 2] + f * c[g + 3])))
-                slopes.append(sl)
-                continue
+    push = slopes.append
+    for k, others, s0, inv_h, n, rows, width, A, W in field.flat_layers:
+        x = (y[k] - s0) * inv_h
+        if 0.0 <= x < n:
+            i = int(x)
+            x -= i
+            b = width * i
+            for j in others:
+                a0, a1, a2, a3, c0, c1, c2, c3 = rows[b:b + 8]
+                b += 8
+                y[j] += a0 + x * (a1 + x * (a2 + x * a3))
+                push(c0 + x * (c1 + x * (c2 + x * c3)))
+            continue
         a = np.array((y[k], 1.0)).dot(A)
         np.sin(a, out=a)
         r = a.dot(W).tolist()
-        d = len(y)
         for j in others:
             y[j] += r[j]
-        slopes.append([r[d + j] for j in others])
+            push(r[d + j])
     e = [yj - zj for yj, zj in zip(y, field.latent_target, strict=True)]
     w = list(e)
-    for (k, others, _, _, _), sl in zip(reversed(field.layers), reversed(slopes), strict=True):
+    pop = slopes.pop
+    for k, others in field.reversed_layers:
         wk = w[k]
-        for j, v in zip(others, sl, strict=True):
-            w[j] -= v * wk
+        for j in others:
+            w[j] -= pop() * wk
     return w, e
 
 
 def _speed_times(field: PointField, u: list[float], w: list[float], e: list[float],
-                 extra: float, extra_cap: float) -> list[float]:
+                 extra: float, extra_cap: float, q: np.ndarray | None) -> list[float]:
     """−a s(u) w for the pulled-back w = J_φ⁻¹E at one point (:func:`point_velocity`)."""
     # speed factor s(u) = floor + exp(σ₀ + Σ η_j ρ(‖u − p_j‖ / r_j)) μ
     sigma = field.offset
-    if len(field.weights):
-        q = field.bump_table.dot([*u, 1.0, sum(v * v for v in u)])
+    weights = field.weights
+    if len(weights):
+        if q is None:
+            q = field.bump_table.dot([*u, 1.0, sum(map(mul, u, u))])
         np.maximum(q, 0.0, out=q)
         np.sqrt(q, out=q)
-        np.minimum(q, 1.0, out=q)                # ρ = (1 − q)⁴ (4q + 1), 0 for q ≥ 1
-        t = 1.0 - q
-        t *= t
-        t *= t
-        q *= 4.0
-        q += 1.0
-        t *= q
-        sigma += float(t.dot(field.weights))
+        sigma += float(wendland(q).dot(weights))
     mu = 1.0
     if field.distance or extra_cap > 0.0:
-        nw = math.sqrt(sum(v * v for v in w))
+        nw = math.sqrt(sum(map(mul, w, w)))
         if nw > 0:
             if field.distance:
-                mu = math.sqrt(sum(v * v for v in e)) / nw
+                mu = math.sqrt(sum(map(mul, e, e))) / nw
             extra = capped_floor(extra, extra_cap, nw)
     c = -field.gain * (field.floor + math.exp(sigma) * mu + extra)
     return [c * v for v in w]

@@ -230,7 +230,8 @@ def truncated_sum(z: np.ndarray, index: KernelSumIndex) -> float:
     """Σ of :func:`truncated_terms` over the exponents z (1-D): the exponentials of only the
     z above −c²/2 (the others add 0), less e^(−c²/2) for each."""
     inside = z[z > index.log_floor]
-    return max(float(np.exp(inside).sum()) - index.floor * len(inside), 0.0)
+    # the few exponentials summed as floats (no reduction call)
+    return max(sum(np.exp(inside, out=inside).tolist()) - index.floor * len(inside), 0.0)
 
 
 def kernel_sums(X: np.ndarray, index: KernelSumIndex) -> np.ndarray:
@@ -272,9 +273,9 @@ def kernel_sum_one(x: np.ndarray, index: KernelSumIndex) -> float:
     Below ``ONE_POINT_GRID_MIN`` centres every centre is evaluated (one product and the
     terms), which costs less than finding the cells; above, the centres of x's cells."""
     grid = index.grid
-    v = np.concatenate((x, (x @ x, 1.0)))
+    v = np.concatenate((x, (x.dot(x), 1.0)))
     if grid is None or len(index.inv) < ONE_POINT_GRID_MIN:
-        return truncated_sum(index.rows @ v, index)
+        return truncated_sum(index.rows.dot(v), index)
     table = grid.table
     hits = [table[key] for key in ((band, *q) for band, q in
                                    enumerate(grid.cells(x[None, :])[0].tolist()))
@@ -283,4 +284,4 @@ def kernel_sum_one(x: np.ndarray, index: KernelSumIndex) -> float:
         return 0.0
     block = (grid.rows[hits[0]] if len(hits) == 1
              else np.concatenate([grid.rows[h] for h in hits]))
-    return truncated_sum(block @ v, index)
+    return truncated_sum(block.dot(v), index)
