@@ -311,6 +311,10 @@ def test_point_velocity_equals_the_batch_field(seed, d, spread):
     assert d == 1 or any(layer[4] is not None for layer in tabled.layers)
     point = np.array([D.point_velocity(tabled, u.tolist()) for u in U])
     assert np.allclose(point, batch, rtol=1e-8, atol=1e-9 * np.abs(batch).max())
+    # the bumps' q² handed in (as the learner takes it, in one product with other rows)
+    given = np.array([D.point_velocity(tabled, u.tolist(), bumps=tabled.bump_table @ np.r_[
+        u, 1.0, u @ u]) for u in U])
+    assert np.allclose(given, point, rtol=1e-13, atol=1e-13 * np.abs(point).max())
 
 
 def test_layer_tables_are_accurate_and_exact_at_their_nodes():
@@ -338,6 +342,30 @@ def test_predict_fast_path_equals_the_batch_path(model, monkeypatch):
     batch = model.predict(X)
     assert np.allclose(fast, batch, rtol=1e-9, atol=1e-9 * np.abs(batch).max())
     assert model.predict(X[0]).shape == (2,)
+
+
+@pytest.mark.parametrize(("d", "off_data"), [(3, "contract"), (1, "contract"),
+                                             (2, "mixture")])
+def test_predict_fast_path_equals_the_batch_path_in_every_dimension(d, off_data, monkeypatch):
+    # the d-D loop (3-D, 1-D) and the 2-D loop without an off-data floor (no β rows in the
+    # one-point product), at points on the demos (β ≈ 0), beside them and far off (β ≈ 1,
+    # where the floor's speed cap binds)
+    import stableds.ds.diffeo as module
+
+    demos = _turning_demos(d=d) if d > 1 else Demonstrations.from_arrays(
+        [5 * (1 - np.linspace(0, 1, 50)[:, None]) ** 2], dt=0.02, attractor=np.zeros(1))
+    fitted = DiffeoDS(**SMALL, off_data=off_data).fit(demos)
+    assert (fitted._off_index is None) == (off_data == "mixture")
+    rng = np.random.default_rng(11)
+    on = demos.X[np.linspace(0, len(demos.X) - 1, 6).astype(int)]
+    X = np.vstack([on, on + rng.normal(size=(6, d)), rng.normal(size=(6, d)) * 40])
+    if off_data == "contract":
+        beta = off_data_weight(X, fitted.off_data_points_, fitted.off_data_widths_)
+        assert beta.min() < 1e-3 and beta.max() > 0.99
+    fast = np.array([fitted.predict(x) for x in X])
+    monkeypatch.setattr(module, "POINT_BATCH", 0)
+    batch = fitted.predict(X)
+    assert np.allclose(fast, batch, rtol=1e-9, atol=1e-10 * np.abs(batch).max())
 
 
 def test_files_from_before_the_distance_speed_model_load_unchanged(tmp_path):
@@ -440,6 +468,15 @@ def test_off_data_floor_brings_every_grid_start_in_quickly():
     assert added.max() > 0.5 * top
     with pytest.raises(ValueError, match="off_data must be one of 'contract', 'mixture'"):
         DiffeoDS(**SMALL, off_data="blend").fit(demos)
+
+
+def test_wendland_bump_values():
+    u = np.array([0.0, 0.25, 0.5, 1.0, 1.5, 7.0])
+    kept = u.copy()
+    np.testing.assert_allclose(D.wendland(u), (np.maximum(1 - u, 0) ** 4) * (4 * u + 1),
+                               rtol=1e-15)
+    np.testing.assert_array_equal(D.wendland(u)[[0, 3, 4, 5]], [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(u, kept)                          # its input is not changed
 
 
 def test_capped_floor_is_one_rule_for_one_point_and_batches():

@@ -59,6 +59,7 @@ stable latent system.
 from __future__ import annotations
 
 import math
+import struct
 from array import array
 from dataclasses import dataclass, replace
 from operator import mul
@@ -370,6 +371,9 @@ TABLE_STEP = 0.01
 #: ... over the range of the conditioning coordinate that the given points reach, widened by
 #: this (normalized units) on each side; outside it the layer is evaluated exactly.
 TABLE_MARGIN = 2.0
+#: One interval's 8 Hermite coefficients (of t_j, then of t_j') read from a table's bytes at
+#: an offset, as floats, in one call.
+_EIGHT_FLOATS = struct.Struct("8d").unpack_from
 
 
 @dataclass(frozen=True)
@@ -413,7 +417,8 @@ class PointField:
 
     @property
     def flat_layers(self) -> tuple:
-        """The d-D loop's per-layer (k, others, s₀, 1/h, n, rows, 8(d − 1), A, W)."""
+        """The d-D loop's per-layer (k, others, s₀, 1/h, n, rows, 64(d − 1), A, W) (a table
+        row's width in bytes)."""
         return self._flat()[1]
 
     @property
@@ -427,7 +432,7 @@ class PointField:
             no_table = (0.0, 0.0, 0, array("d"))
             planar = tuple((k, *(t if t is not None else no_table), A, W)
                            for k, _, A, W, t in self.layers)
-            flat = tuple((k, others, *(t if t is not None else no_table), 8 * len(others), A, W)
+            flat = tuple((k, others, *(t if t is not None else no_table), 64 * len(others), A, W)
                          for k, others, A, W, t in self.layers)
             cached = (planar, flat,
                       tuple((k, others[::-1]) for k, others, *_ in reversed(self.layers)))
@@ -552,13 +557,14 @@ def _planar_pullback(field: PointField, u: list[float]) -> tuple[list[float], li
     y0, y1 = u
     m00 = m11 = 1.0
     m01 = m10 = 0.0
+    coefficients = _EIGHT_FLOATS
     for k, s0, inv_h, n, rows, A, W in field.planar:
         s = y1 if k else y0
         x = (s - s0) * inv_h
         if 0.0 <= x < n:
             i = int(x)
             x -= i
-            a0, a1, a2, a3, c0, c1, c2, c3 = rows[8 * i:8 * i + 8]
+            a0, a1, a2, a3, c0, c1, c2, c3 = coefficients(rows, 64 * i)
             t = a0 + x * (a1 + x * (a2 + x * a3))
             v = c0 + x * (c1 + x * (c2 + x * c3))
         else:
@@ -585,6 +591,7 @@ def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[floa
     d = len(y)
     slopes = []
     push = slopes.append
+    coefficients = _EIGHT_FLOATS
     for k, others, s0, inv_h, n, rows, width, A, W in field.flat_layers:
         x = (y[k] - s0) * inv_h
         if 0.0 <= x < n:
@@ -592,8 +599,8 @@ def _pullback(field: PointField, u: list[float]) -> tuple[list[float], list[floa
             x -= i
             b = width * i
             for j in others:
-                a0, a1, a2, a3, c0, c1, c2, c3 = rows[b:b + 8]
-                b += 8
+                a0, a1, a2, a3, c0, c1, c2, c3 = coefficients(rows, b)
+                b += 64
                 y[j] += a0 + x * (a1 + x * (a2 + x * a3))
                 push(c0 + x * (c1 + x * (c2 + x * c3)))
             continue
