@@ -39,8 +39,9 @@ def as_float_array(value: Any, name: str, *, ndim: int | tuple[int, ...] | None 
             )
     if not allow_empty and arr.size == 0:
         raise DataError(f"{name} is empty (shape {arr.shape}); pass at least one sample.")
-    if not np.isfinite(arr).all():
-        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+    finite = np.count_nonzero(np.isfinite(arr))
+    if finite != arr.size:
+        bad = int(arr.size - finite)
         raise DataError(
             f"{name} contains {bad} NaN or infinite value(s); remove or interpolate them "
             "before fitting."
