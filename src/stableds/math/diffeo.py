@@ -524,9 +524,10 @@ def point_velocity(field: PointField, u: list[float], *, extra: float = 0.0,
     rounding, or to the tables' ~1e-10 where a layer reads its table), computed without
     forming J_φ: J_φ = J_L ⋯ J_1 with J_l = I + t_l' e_kᵀ, and since t_l' has a zero k-th
     entry, J_l⁻¹ = I − t_l' e_kᵀ, so J_φ⁻¹ E is E with w ← w − t_l' w_k applied for
-    l = L, …, 1. Each layer's t_l and t_l' come from its cubic Hermite table (pure Python) or,
-    outside it, from one sine call and two small products; the speed factor's bumps from one
-    product with :attr:`PointField.bump_table`.
+    l = L, …, 1 (in 2-D, J_φ⁻¹ = J_1⁻¹ ⋯ J_L⁻¹ is instead accumulated as a 2 × 2 matrix
+    during the forward pass). Each layer's t_l and t_l' come from its cubic Hermite table
+    (pure Python) or, outside it, from one sine call and two small products; the speed
+    factor's bumps from one product with :attr:`PointField.bump_table` and :func:`wendland`.
 
     Parameters
     ----------
