@@ -477,6 +477,7 @@ def test_wendland_bump_values():
                                rtol=1e-15)
     np.testing.assert_array_equal(D.wendland(u)[[0, 3, 4, 5]], [1.0, 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(u, kept)                          # its input is not changed
+    assert D.wendland(0.5) == pytest.approx(0.1875, rel=1e-15)      # and a plain float works
 
 
 def test_capped_floor_is_one_rule_for_one_point_and_batches():

@@ -96,14 +96,18 @@ __all__ = [
 ]
 
 
+#: 0-d constants: numpy takes them as they are, where a Python float is converted on every
+#: call (a quarter of a small array operation's cost on the one-point path).
+_ZERO, _ONE, _FOUR = np.array(0.0), np.array(1.0), np.array(4.0)
+
+
 def wendland(u: np.ndarray) -> np.ndarray:
     """ρ(u) = (1 − u)⁴(4u + 1) for 0 ≤ u < 1, 0 for u ≥ 1 (values in [0, 1], ρ(0) = 1)."""
-    s = 1.0 - u
-    np.maximum(s, 0.0, out=s)
+    s = np.maximum(_ONE - u, _ZERO)
     s *= s
     s *= s
-    t = 4.0 * u
-    t += 1.0
+    t = _FOUR * u
+    t += _ONE
     s *= t
     return s
 
@@ -630,7 +634,7 @@ def _speed_times(field: PointField, u: list[float], w: list[float], e: list[floa
     if len(weights):
         if q is None:
             q = field.bump_table.dot([*u, 1.0, sum(map(mul, u, u))])
-        np.maximum(q, 0.0, out=q)
+        np.maximum(q, _ZERO, out=q)
         np.sqrt(q, out=q)
         sigma += float(wendland(q).dot(weights))
     mu = 1.0
