@@ -362,7 +362,7 @@ class DiffeoDS(DynamicalSystem):
             self._off_index = off_data_index(pts, self.off_data_widths_ / self.scale_)
         # predict's one point: a single product with (u, 1, ‖u‖²) gives the bumps' q² and the
         # exponents of β's kernel sum (KernelSumIndex.rows, its last two columns swapped);
-        # the support is small (tens of points), so all of it is evaluated (the same S_c)
+        # the support is small (50–120 points here), so all of it is evaluated (the same S_c)
         self._origin = self.attractor_.tolist()
         self._point_rows = self._point_field.bump_table
         if self._off_index is not None:
