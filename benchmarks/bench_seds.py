@@ -17,6 +17,15 @@ Usage::
 
     python benchmarks/bench_seds.py [--shapes Sshape,Angle] [--objective mse] [--out t.md]
         [--set key=value ...]   # override SEDS settings, e.g. --set k_range=(1,8)
+
+``--fit-time`` only times the fits: for every shape and method (``--methods``, default
+``seds,seds-likelihood``, built by ``stableds.methods.make_model(method, random_state=0)``
+as ``stableds bench`` builds them) it prints the CPU seconds (``time.process_time``) of
+``fit`` alone, best of ``--repeat`` fits, with K, the iterations and the training RMSE so
+that two trees' fits can be checked to be the same fits. It imports nothing newer than the
+code before issue 14, so one copy of this script times an old checkout like-for-like::
+
+    OMP_NUM_THREADS=1 PYTHONPATH=/path/to/old/src python benchmarks/bench_seds.py --fit-time
 """
 
 from __future__ import annotations
@@ -85,6 +94,42 @@ def markdown(rows: list[dict], settings: dict) -> str:
     return "\n".join(lines)
 
 
+FIT_TIME_SHAPES = ("Sshape", "Angle", "BendedLine", "CShape", "Khamesh", "NShape", "Leaf_1",
+                   "Multi_Models_1")
+
+
+def fit_times(shapes: list[str], methods: list[str], repeat: int) -> list[dict]:
+    """Time ``fit`` alone (CPU seconds, best of ``repeat``) for every shape and method."""
+    from stableds.methods import make_model  # the name every tree since issue 13 has
+
+    rows = []
+    for name in shapes:
+        demos = load_lasa(name, subsample=2)
+        for method in methods:
+            cpu = []
+            for _ in range(repeat):
+                model = make_model(method, random_state=0)
+                c0 = time.process_time()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    model.fit(demos)
+                cpu.append(time.process_time() - c0)
+            rmse = velocity_rmse(demos.X_dot, model.predict(demos.X))
+            row = {"shape": name, "method": method, "cpu_s": min(cpu), "K": model.n_components_,
+                   "iter": model.n_iter_, "rmse": rmse}
+            rows.append(row)
+            print(f"{name:16s} {method:16s} cpu={row['cpu_s']:7.2f}s K={row['K']:2d} "
+                  f"it={row['iter']:4d} RMSE={rmse:7.3f}", flush=True)
+    for method in methods:
+        cpu = np.array([r["cpu_s"] for r in rows if r["method"] == method])
+        print(f"{method:16s} total={cpu.sum():7.2f}s median={np.median(cpu):6.2f}s", flush=True)
+    return rows
+
+
+def _names(text: str) -> list[str]:
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
 def _parse_settings(items: list[str]) -> dict:
     out = {}
     for item in items:
@@ -98,14 +143,26 @@ def _parse_settings(items: list[str]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shapes", default=",".join(lasa_single_pattern_names()),
-                        help="comma-separated LASA shape names (default: the 26 single shapes)")
+    parser.add_argument("--shapes", default=None,
+                        help="comma-separated LASA shape names (default: the 26 single shapes; "
+                             "with --fit-time the 8 of FIT_TIME_SHAPES)")
     parser.add_argument("--objective", default="mse", choices=("mse", "likelihood"))
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="extra SEDS settings (Python literals)")
     parser.add_argument("--out", default=None, help="write the markdown table to this file")
+    parser.add_argument("--fit-time", action="store_true",
+                        help="only time the fits (CPU seconds per shape and method)")
+    parser.add_argument("--methods", default="seds,seds-likelihood",
+                        help="--fit-time: comma-separated method names")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="--fit-time: fits per shape and method (the fastest is printed)")
     args = parser.parse_args()
-    shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]
+    if args.fit_time:
+        shapes = _names(args.shapes) if args.shapes else list(FIT_TIME_SHAPES)
+        with threadpool_limits(limits=1):
+            fit_times(shapes, _names(args.methods), max(1, args.repeat))
+        return
+    shapes = _names(args.shapes) if args.shapes else lasa_single_pattern_names()
     settings = {"objective": args.objective, **_parse_settings(args.set)}
     with threadpool_limits(limits=1):
         rows = run(shapes, settings)

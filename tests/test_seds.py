@@ -17,6 +17,8 @@ from stableds.ds.seds import (
     MIN_RESPONSIBILITY_SHARE,
     SEDS,
     SEDS_INWARD_RATE_PER_DURATION,
+    SEDS_OUTWARD_RATE_PER_DURATION,
+    SEDS_RATE_PER_DURATION,
     SELECT_PATIENCE,
     _candidate_ks,
     _thinning_step,
@@ -366,6 +368,63 @@ def test_component_margins_raise_the_floor_of_components_heading_for_the_target(
     assert got == pytest.approx([inward, base, base, base + (inward - base) * cos], rel=1e-6)
     # Without ``inward`` every component keeps the set-wide floor (all slower than ρ = 1).
     assert component_margins(means, covs, base) == pytest.approx([base] * 4, rel=1e-6)
+    # ``outward`` raises the component moving away, by −cos in between; both together.
+    outward = 0.09
+    assert component_margins(means, covs, base, outward=outward) == pytest.approx(
+        [base, base, outward, base], rel=1e-6)
+    mixed = means.copy()
+    mixed[3, d:] = -mv                                      # the in-between one, reversed
+    assert component_margins(mixed, covs, base, inward=inward, outward=outward) == pytest.approx(
+        [inward, base, outward, base + (outward - base) * cos], rel=1e-6)
+
+
+def _out_and_back_demos() -> Demonstrations:
+    """Strokes that first move straight away from x* = 0 (5 → 15 along x), turn and come back."""
+    pos = []
+    for off in (-0.3, 0.0, 0.3):
+        s = np.linspace(0.0, 1.0, 60)
+        out = np.c_[5.0 + 10.0 * s, np.full_like(s, 3.0 + off)]
+        th = np.linspace(np.pi / 2, -np.pi / 2, 30)[1:]
+        turn = np.c_[15.0 + (3.0 + off) * np.cos(th), (3.0 + off) * np.sin(th)]
+        back = turn[-1][None] * np.linspace(1.0, 0.0, 80)[1:, None]
+        pos.append(np.vstack([out, turn, back]))
+    return Demonstrations.from_arrays(pos, dt=0.02, attractor=np.zeros(2),
+                                      velocity_method="central")
+
+
+def _outward_margin(model: SEDS, demos: Demonstrations) -> float:
+    """The margin of the component whose data's mean velocity points most straight away
+    (the field's own μ_ẋ = A μ_x cannot: it heads inwards)."""
+    gamma = model.responsibilities(demos.X)[:, :len(model.margins_)]
+    mx = (gamma.T @ (demos.X - model.attractor_)) / gamma.sum(axis=0)[:, None]
+    mv = (gamma.T @ demos.X_dot) / gamma.sum(axis=0)[:, None]
+    cos = -np.einsum("kd,kd->k", mx, mv) / (np.linalg.norm(mx, axis=1)
+                                            * np.linalg.norm(mv, axis=1))
+    k = int(np.argmin(cos))
+    return float(model.margins_[k])
+
+
+@pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
+def test_likelihood_components_moving_away_get_the_outward_floor(monkeypatch):
+    """The likelihood's components whose data move away from x* contract at least at
+    ``SEDS_OUTWARD_RATE_PER_DURATION["likelihood"]`` / T (times −cos); MSE keeps one floor
+    for sideways and outward components."""
+    demos = _out_and_back_demos()
+    T = demos.longest_duration
+    kappa = SEDS_OUTWARD_RATE_PER_DURATION["likelihood"]
+    assert kappa > SEDS_RATE_PER_DURATION["likelihood"]
+    assert SEDS_OUTWARD_RATE_PER_DURATION["mse"] == SEDS_RATE_PER_DURATION["mse"]
+    fit = SEDS(objective="likelihood", n_components=6, far_field=False, random_state=0).fit(demos)
+    assert fit.stability_certificate().holds
+    top = np.linalg.eigvalsh(fit.A_ + np.swapaxes(fit.A_, 1, 2)).max(axis=1)
+    assert np.all(top <= -fit.margins_ * (1 - 1e-6))
+    assert _outward_margin(fit, demos) >= 0.8 * kappa / T
+    # Without the outward floor the same component sits near the set-wide floor.
+    monkeypatch.setitem(SEDS_OUTWARD_RATE_PER_DURATION, "likelihood",
+                        SEDS_RATE_PER_DURATION["likelihood"])
+    plain = SEDS(objective="likelihood", n_components=6, far_field=False,
+                 random_state=0).fit(demos)
+    assert _outward_margin(plain, demos) < 0.5 * kappa / T
 
 
 def test_components_few_points_belong_to_are_dropped_and_the_solve_continues():

@@ -85,6 +85,15 @@ SEDS_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.3}
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
 SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
+#: ... and the floor of components whose data move straight away from the target, in between
+#: with the cosine's negative (for MSE the set-wide floor). A QLF field cannot follow data
+#: that move away from x*; the likelihood then parks the component's contraction along them
+#: at the floor, and a start that joins them runs back along them at that rate (LASA
+#: BendedLine's outward stroke, 987 points at 0.3 / T: 5.1 T to the target). Its value: the
+#: smallest of 0.6, 0.9, 1.2 with which every grid start of the shapes whose likelihood fits
+#: have outward components arrives within 3 T (``benchmarks/README.md``, "Time to target
+#: (issue 14)"). MSE does not need it: its field turns sideways there.
+SEDS_OUTWARD_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.9}
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -209,7 +218,12 @@ class SEDS(LinearMixtureDS):
     or away): the
     floor costs velocity accuracy only where the data do not head for the target, and it
     governs the components fitted to slow data (demonstrations starting or pausing at rest),
-    whose field otherwise carries starts beside the demonstrations in at the floor.
+    whose field otherwise carries starts beside the demonstrations in at the floor. For the
+    likelihood the base rises instead towards ``SEDS_OUTWARD_RATE_PER_DURATION["likelihood"]``
+    / T = 0.9 / T with the cosine's negative: a QLF field cannot follow data that move away
+    from x*, and the likelihood, which only fits the data, parks such a component's
+    contraction along them at the floor, where a start that joins them runs back against
+    them (the MSE objective turns its field sideways there instead).
     Components that fewer than ``MIN_RESPONSIBILITY_SHARE`` (1 %) of the training points
     belong to (summed responsibility) are dropped after the solve, and the solve continues on
     the others (up to ``max_iter`` more iterations), which refits the points they held:
@@ -337,10 +351,14 @@ class SEDS(LinearMixtureDS):
             eps_in = max(data_rate, duration_margin(
                 X, X_dot, attractor, demos,
                 rate_per_duration=SEDS_INWARD_RATE_PER_DURATION[objective]))
+            eps_out = max(data_rate, duration_margin(
+                X, X_dot, attractor, demos,
+                rate_per_duration=SEDS_OUTWARD_RATE_PER_DURATION[objective]))
         else:
-            eps = eps_in = float(self.margin)
+            eps = eps_in = eps_out = float(self.margin)
         self.margin_ = eps
-        eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6))
+        eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6),
+                 eps_out * sx / sv * (1.0 + 1e-6))
         solve_far = far if objective == "mse" else None
         # A number τ: the MSE is fitted with the scheduling weights the model is used with.
         tau = float(self.temperature) if objective == "mse" and not isinstance(
@@ -396,7 +414,7 @@ class SEDS(LinearMixtureDS):
         return more, kept_far, n_iter + more.n_iter, margins
 
     def _select_and_solve(self, E: np.ndarray, V: np.ndarray, candidates: list[int],
-                          objective: str, eps_s: tuple[float, float], reg: float, max_iter: int,
+                          objective: str, eps_s: tuple[float, ...], reg: float, max_iter: int,
                           tol: float, far: FarField | None, tau: float = 1.0
                           ) -> tuple[SedsResult, dict[int, float], int, np.ndarray | float]:
         """Score K in increasing order by BIC on a thinned copy, finish the chosen K on all data.
@@ -450,12 +468,13 @@ class SEDS(LinearMixtureDS):
             n_iter += result.n_iter
         return result, scores, n_iter, margins[best]
 
-    def _margins(self, gmm: Any, eps_s: tuple[float, float]) -> np.ndarray | float:
-        """The solve's margins on the scaled data from the set-wide floor and the floor of
-        components whose data move straight to the target, ``eps_s``."""
+    def _margins(self, gmm: Any, eps_s: tuple[float, ...]) -> np.ndarray | float:
+        """The solve's margins on the scaled data from the set-wide floor and the floors of
+        components whose data move straight to / away from the target, ``eps_s``."""
         if self.margin != "auto":
             return eps_s[0]
-        return component_margins(gmm.means, gmm.covariances, eps_s[0], inward=eps_s[1])
+        return component_margins(gmm.means, gmm.covariances, eps_s[0], inward=eps_s[1],
+                                 outward=eps_s[2])
 
     def _size_scale(self) -> float:
         return SIZE_MARGIN if self.margin == "auto" else 0.0

@@ -509,7 +509,7 @@ def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
 
 
 def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float, *,
-                      inward: float | None = None) -> np.ndarray:
+                      inward: float | None = None, outward: float | None = None) -> np.ndarray:
     """Per-component margins ε_k = b_k · max(1, ρ_k) from an EM fit on scaled data.
 
     ρ_k = sqrt(‖μ_ẋ‖² + tr Σ_ẋ) / sqrt(‖μ_x‖² + tr Σ_x) is the component's own rate (RMS speed
@@ -518,7 +518,11 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
     b_k = base + (inward − base) · max(0, c_k), c_k = −μ_ẋᵀμ_x / (‖μ_ẋ‖ ‖μ_x‖) the cosine
     between the component's mean velocity and the direction to the attractor: a component
     whose data head for the target loses no direction accuracy by contracting faster, one
-    whose data move sideways or away keeps the lower floor.
+    whose data move sideways or away keeps the lower floor. With ``outward`` given, b_k rises
+    likewise towards it with max(0, −c_k): a component whose data move away from the
+    attractor cannot follow them under the QLF (its field must point inwards), and an
+    objective that only fits the data there, the likelihood, parks its contraction along
+    them at the floor, so a start that joins those data runs back along them at that rate.
 
     Parameters
     ----------
@@ -526,6 +530,7 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
     joint_covs : ndarray (K, 2d, 2d)
     base : float                        the set-wide margin ε
     inward : float, optional            the floor of components moving straight to x* (≥ base)
+    outward : float, optional           the floor of components moving straight away (≥ base)
 
     Returns
     -------
@@ -537,12 +542,15 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
     dist = np.sqrt(np.sum(joint_means[:, :d] ** 2, axis=1) + tr)
     speed = np.sqrt(np.sum(joint_means[:, d:] ** 2, axis=1) + tr_v)
     floor = np.full(len(joint_means), float(base))
-    if inward is not None:
+    if inward is not None or outward is not None:
         mx, mv = joint_means[:, :d], joint_means[:, d:]
         norm = np.linalg.norm(mx, axis=1) * np.linalg.norm(mv, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             cos = np.where(norm > 0, -np.einsum("kd,kd->k", mx, mv) / norm, 0.0)
+    if inward is not None:
         floor = floor + (max(float(inward), float(base)) - base) * np.clip(cos, 0.0, 1.0)
+    if outward is not None:
+        floor = floor + (max(float(outward), float(base)) - base) * np.clip(-cos, 0.0, 1.0)
     return floor * np.maximum(1.0, speed / np.maximum(dist, 1e-12))
 
 
