@@ -90,9 +90,10 @@ SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
 #: that move away from x*; the likelihood then parks the component's contraction along them
 #: at the floor, and a start that joins them runs back along them at that rate (LASA
 #: BendedLine's outward stroke, 987 points at 0.3 / T: 5.1 T to the target). Its value: the
-#: smallest of 0.6, 0.9, 1.2 with which every grid start of the shapes whose likelihood fits
-#: have outward components arrives within 3 T (``benchmarks/README.md``, "Time to target
-#: (issue 14)"). MSE does not need it: its field turns sideways there.
+#: smallest of 0.6, 0.9, 1.2 with which every BendedLine grid start arrives within 3 T
+#: (3.08, 2.79, 2.12 T; a higher value costs more velocity accuracy where the data move
+#: away, ``benchmarks/README.md``, "Time to target (issue 14)"). MSE does not need it: its
+#: field turns sideways there.
 SEDS_OUTWARD_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.9}
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
