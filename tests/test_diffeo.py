@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 
 from stableds import Demonstrations, DiffeoDS, load, rollout, save
 from stableds.ds.base import off_data_weight
+from stableds.ds.diffeo import DIRECTION_POINTS
 from stableds.exceptions import DataError, ModelFileError
 from stableds.math import diffeo as D
 from stableds.methods import make_model
-from stableds.metrics import grid_starts
+from stableds.metrics import cosine_dissimilarity, grid_starts
 
 SMALL = {"n_layers": 4, "n_features": 16, "max_iter": 80}
 
@@ -82,6 +83,65 @@ def test_matching_gradient_matches_finite_differences():
             m = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, th)
             num[idx] += sign * D.matching_loss(m, U, Q, ridge=1e-2)[0] / 2e-6
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_direction_gradient_matches_finite_differences(d):
+    maps = _maps(6, d=d, L=4, M=6)
+    rng = np.random.default_rng(2)
+    U, V = rng.normal(size=(25, d)), rng.normal(size=(25, d))
+    _, grad = D.direction_loss(maps, U, V)
+    num = np.zeros_like(grad)
+    for idx in np.ndindex(grad.shape):
+        if idx[2] == maps.conditioners[idx[0]]:
+            continue
+        for sign in (1, -1):
+            th = maps.weights.copy()
+            th[idx] += sign * 1e-6
+            m = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, th)
+            num[idx] += sign * D.direction_loss(m, U, V)[0] / 2e-6
+    assert np.abs(grad).max() > 1e-3
+    assert np.allclose(grad, num, rtol=1e-5, atol=1e-7)
+
+
+def test_direction_loss_is_the_fields_angle_to_the_velocities():
+    maps = _maps(7, d=2)
+    U = np.random.default_rng(3).normal(size=(40, 2))
+    identity = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases,
+                              np.zeros_like(maps.weights))
+    # φ = identity: the field runs along −u, so −u scores 0, u 2, a right angle 1
+    assert D.direction_loss(identity, U, -3.0 * U)[0] == pytest.approx(0.0, abs=1e-12)
+    assert D.direction_loss(identity, U, U)[0] == pytest.approx(2.0)
+    assert D.direction_loss(identity, U, U @ [[0.0, 1.0], [-1.0, 0.0]])[0] == pytest.approx(1.0)
+    # a curved φ: the velocities J_φ⁻¹(−(φ(u) − φ(0))) (the field's directions) score 0
+    E, W = D.latent_pullback(U, maps, D.coupling_forward(np.zeros((1, 2)), maps)[0][0])
+    assert D.direction_loss(maps, U, -W)[0] == pytest.approx(0.0, abs=1e-10)
+    assert D.direction_loss(maps, U, -U)[0] > 1e-3
+
+
+def test_direction_points_drop_rest_and_the_attractor_and_thin_evenly():
+    U = np.arange(20.0).reshape(10, 2)
+    V = np.ones((10, 2)) * 2.0
+    V[3] = 1e-6                       # at rest
+    U[0] = 0.0                        # the attractor
+    P, Vhat = D.direction_points(U, V, 100)
+    assert len(P) == 8 and not np.any(np.all(P == U[3], axis=1))
+    assert np.allclose(np.linalg.norm(Vhat, axis=1), 1.0)
+    P4, _ = D.direction_points(U, V, 4)
+    assert len(P4) == 4 and np.array_equal(P4[[0, -1]], P[[0, -1]])
+
+
+def test_direction_term_aligns_the_field_with_the_demonstrations():
+    demos = _turning_demos()
+    X, X_dot = demos.X, demos.X_dot
+    fits = {w: DiffeoDS(**SMALL, direction_weight=w).fit(demos) for w in (0.0, 0.3)}
+    edot = {w: cosine_dissimilarity(X_dot, m.predict(X)) for w, m in fits.items()}
+    assert np.isnan(fits[0.0].fit_info_["direction_loss"])
+    plain = fits[0.0]
+    points = D.direction_points(X / plain.scale_, X_dot, DIRECTION_POINTS)
+    assert fits[0.3].fit_info_["direction_loss"] < D.direction_loss(plain._maps(), *points)[0]
+    assert edot[0.3] < 0.8 * edot[0.0]
+    assert fits[0.3].stability_certificate().holds
 
 
 def test_inverse_lipschitz_bound_holds():

@@ -40,6 +40,7 @@ from ..math.diffeo import (
     coupling_forward,
     coupling_structure_error,
     cover_centers,
+    direction_points,
     distance_multiplier,
     fit_couplings,
     fit_speed,
@@ -70,8 +71,9 @@ from .base import (
     state_array,
 )
 
-__all__ = ["BANDWIDTH_2D", "DiffeoDS", "LAYERS_PER_COORDINATE", "OFF_DATA_SPEED",
-           "OFF_DATA_TUBE", "PATH_SPREAD", "POINT_BATCH"]
+__all__ = ["BANDWIDTH_2D", "DIRECTION_POINTS", "DIRECTION_WEIGHT", "DiffeoDS",
+           "LAYERS_PER_COORDINATE", "OFF_DATA_SPEED", "OFF_DATA_TUBE", "PATH_SPREAD",
+           "POINT_BATCH"]
 
 #: ``predict`` evaluates batches of at most this many points one point at a time
 #: (:func:`~stableds.math.diffeo.point_velocity`, without numpy's per-call cost of the
@@ -99,6 +101,14 @@ OFF_DATA_TUBE = 0.2
 #: stretches far from the data the uncapped floor drives tens of times the demonstrated
 #: speeds, and a fixed-step integrator leaves the path.
 OFF_DATA_SPEED = 1.0
+
+
+#: The matching's direction term (``direction_weight``) is taken over at most this many
+#: training points (:func:`~stableds.math.diffeo.direction_points`).
+DIRECTION_POINTS = 100
+
+#: Default ``direction_weight``.
+DIRECTION_WEIGHT = 0.01
 
 
 #: ``n_layers="auto"``: coupling layers per coordinate (12 in 2-D, 18 in 3-D).
@@ -154,6 +164,14 @@ class DiffeoDS(DynamicalSystem):
         L-BFGS iterations of the matching.
     ridge : float, default 1e-4
         Penalty on the squared feature weights of the matching.
+    direction_weight : float, default ``DIRECTION_WEIGHT``
+        Weight of the matching's direction term: the field's mean direction error
+        1 − cos∠(ẋ, f(x)) over up to ``DIRECTION_POINTS`` training points
+        (:func:`~stableds.math.diffeo.direction_loss`), added to the path matching (whose
+        loss is relative to its value at φ = identity). The path matching unrolls one mean
+        path (or each demo) and leaves the direction free wherever the demos stray from it
+        (their starts, their approach to rest, sharp corners); this term fits the
+        demonstrated directions there too. 0: the path matching alone.
     speed_model : {"distance", "ratio"}, default "distance"
         How the speed factor s = s_floor + e^σ μ scales the unit field −a J_φ⁻¹(φ(u) − z*):
         ``"distance"``: μ = ‖φ(u) − z*‖ / ‖J_φ⁻¹(φ(u) − z*)‖, so the free part of the speed
@@ -231,7 +249,7 @@ class DiffeoDS(DynamicalSystem):
     def __init__(self, *, n_layers: int | str = "auto", n_features: int = 64,
                  bandwidth: float | str = "auto",
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
-                 ridge: float = 1e-4,
+                 ridge: float = 1e-4, direction_weight: float = DIRECTION_WEIGHT,
                  speed_model: str = "distance",
                  speed_radius: float | tuple[float, ...] = (0.5, 0.15),
                  speed_ridge: float = 1e-2, off_data: str = "contract",
@@ -243,6 +261,7 @@ class DiffeoDS(DynamicalSystem):
         self.n_path_points = n_path_points
         self.max_iter = max_iter
         self.ridge = ridge
+        self.direction_weight = direction_weight
         self.speed_model = speed_model
         self.speed_radius = speed_radius
         self.speed_ridge = speed_ridge
@@ -269,6 +288,8 @@ class DiffeoDS(DynamicalSystem):
         bandwidth = (BANDWIDTH_2D * np.sqrt(2.0 / d) if _is_auto(self.bandwidth, "bandwidth")
                      else check_positive_float(self.bandwidth, "bandwidth"))
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
+        direction_weight = check_positive_float(self.direction_weight, "direction_weight",
+                                                allow_zero=True)
         speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
         radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
@@ -294,7 +315,10 @@ class DiffeoDS(DynamicalSystem):
                              for p in chosen])
         maps = random_couplings(d, n_layers, n_features, bandwidth, rng)
         if d > 1:
-            maps, info = fit_couplings(path, targets, maps, ridge=ridge, max_iter=max_iter)
+            maps, info = fit_couplings(
+                path, targets, maps, ridge=ridge, max_iter=max_iter,
+                directions=direction_points((X - attractor) / scale, X_dot, DIRECTION_POINTS),
+                direction_weight=direction_weight)
         else:   # one coordinate has nothing to condition on: φ stays the identity
             info = {"loss": 1.0, "n_iter": 0, "status": "one-dimensional data: φ = identity"}
         t1 = time.perf_counter()
@@ -335,6 +359,7 @@ class DiffeoDS(DynamicalSystem):
             OFF_DATA_SPEED * float(np.sqrt(np.max(np.einsum("nd,nd->n", X_dot, X_dot))))
         self._after_load()
         self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
+                          "direction_loss": info.get("direction_loss", float("nan")),
                           "n_iter": info["n_iter"],
                           "status": info["status"], "matching_time_s": t1 - t0,
                           "speed_time_s": time.perf_counter() - t1}

@@ -49,7 +49,11 @@ globally asymptotically stable nonlinear dynamical systems", Systems & Control L
 theirs: the demonstrations' mean path is matched onto a straight line ending at the
 attractor, each point at its remaining arc length (:func:`line_targets`, an isometric
 unrolling, so φ need not stretch the curve), by L-BFGS on the squared distance with the
-analytic gradient of :func:`matching_loss`; then σ is fitted by penalized least squares of
+analytic gradient of :func:`matching_loss`, optionally plus a multiple of the field's mean
+direction error at the training points (:func:`direction_loss`, the velocity directions
+that Rana et al. 2020 match with their pulled-back field, without its speed, which σ sets
+afterwards: the path matching fixes φ along the mean path only, and the demos that stray
+from it are matched by their directions); then σ is fitted by penalized least squares of
 the velocity error along the field's direction (:func:`fit_speed`). Neumann & Steil
 2015 ("Learning robot motions with stable dynamical systems under diffeomorphic
 transformations", Robotics and Autonomous Systems) learn the same kind of pull-back of a
@@ -75,6 +79,7 @@ __all__ = [
     "layer_slope_bounds",
     "inverse_lipschitz_bound",
     "matching_loss",
+    "direction_loss",
     "fit_couplings",
     "latent_pullback",
     "distance_multiplier",
@@ -91,6 +96,7 @@ __all__ = [
     "resampled_paths",
     "mean_path",
     "line_targets",
+    "direction_points",
 ]
 
 
@@ -240,20 +246,23 @@ def matching_loss(maps: CouplingMaps, U: np.ndarray, targets: np.ndarray, ridge:
     ∂loss/∂y^l = λ + e_k (F_l'(y^l_k) θ_l λ) (the shift depends on y^l_k only).
     """
     Y = np.array(U, dtype=float)
-    inputs = []
+    inputs, features = [], []
     for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
                                       maps.weights, strict=True):
         inputs.append(Y[:, k].copy())
-        Y += _features(Y[:, k], omega, phase)[0] @ theta
+        features.append(_features(Y[:, k], omega, phase)[0])
+        Y += features[-1] @ theta
     R = Y - targets
     th = maps.weights
     loss = 0.5 * float(np.sum(R * R)) + 0.5 * ridge * float(np.sum(th * th))
     lam = R
     grad = np.empty_like(th)
+    c0 = np.sqrt(2.0 / max(maps.frequencies.shape[-1], 1))
     for layer in range(len(inputs) - 1, -1, -1):
         k = maps.conditioners[layer]
-        F, dF = _features(inputs[layer], maps.frequencies[layer], maps.phases[layer],
-                          derivative=True)
+        omega = maps.frequencies[layer]
+        F = features[layer]
+        dF = -c0 * np.sin(np.multiply.outer(inputs[layer], omega) + maps.phases[layer]) * omega
         grad[layer] = F.T @ lam
         lam[:, k] += np.einsum("nm,nm->n", dF, lam @ th[layer].T)
     grad += ridge * th
@@ -262,27 +271,110 @@ def matching_loss(maps: CouplingMaps, U: np.ndarray, targets: np.ndarray, ridge:
     return loss, grad
 
 
+def direction_loss(maps: CouplingMaps, U: np.ndarray, V: np.ndarray
+                   ) -> tuple[float, np.ndarray]:
+    """Mean over the points of 1 − cos∠(v_n, −J_φ(u_n)⁻¹(φ(u_n) − φ(0))) and its gradient in θ.
+
+    −J_φ⁻¹(φ(u) − φ(0)) is the direction of the pulled-back field at u (whatever the speed
+    factor), so the loss is the field's mean direction error ė at the points: 0 where it
+    points along v, 2 where it runs against it. It is measured in the data space, not in
+    latent space, because J_φ⁻¹ can turn a small latent angle into a large one.
+
+    Parameters
+    ----------
+    maps : CouplingMaps
+    U : ndarray (n, d)
+        Normalized points, none at the attractor.
+    V : ndarray (n, d)
+        Velocities there (only their directions matter), none zero.
+
+    Returns
+    -------
+    loss : float
+    grad : ndarray (L, M, d)
+        By back-propagation: with w = J⁻¹E, E = φ(u) − φ(0), and g = ∂loss/∂w,
+        dloss = pᵀ(dE − dJ w) with p = J⁻ᵀg, i.e. the gradient of the linear loss
+        pᵀφ(u) − (Σp)ᵀφ(0) − pᵀ(J w) at fixed p and w. Layer l maps (y, v) to
+        (y + t_l(y_k), v + t_l'(y_k) v_k), so with λ, ν = ∂/∂(y, v) after it,
+        ∂/∂θ_l = Fᵀλ + (v_k F')ᵀν, ∂/∂y_k gains F'θ_l λ + v_k F''θ_l ν and ∂/∂v_k gains
+        F'θ_l ν (F the layer's features of y_k).
+    """
+    n, d = U.shape
+    Y = np.vstack([U, np.zeros((1, d))])
+    J = np.broadcast_to(np.eye(d), (n, d, d)).copy()
+    layers = []
+    for k, omega, phase, theta in zip(maps.conditioners, maps.frequencies, maps.phases,
+                                      maps.weights, strict=True):
+        F, dF = _features(Y[:, k], omega, phase, derivative=True)
+        slope = dF[:n] @ theta                    # t_l'(y_k) at the points (n, d)
+        J += slope[:, :, None] * J[:, k][:, None, :]
+        Y += F @ theta
+        layers.append((F, dF, slope))
+    E = Y[:n] - Y[n]
+    W = np.linalg.solve(J, E[:, :, None])[:, :, 0]
+    nw = np.maximum(np.sqrt(np.einsum("nd,nd->n", W, W)), 1e-300)
+    vhat = V / np.maximum(np.sqrt(np.einsum("nd,nd->n", V, V)), 1e-300)[:, None]
+    c = np.einsum("nd,nd->n", vhat, W) / nw      # cos∠(v, w) = −cos∠(v, field)
+    loss = float(np.mean(1.0 + c))
+    g = (vhat - c[:, None] * W / nw[:, None]) / (nw[:, None] * n)
+    P = np.linalg.solve(np.swapaxes(J, 1, 2), g[:, :, None])[:, :, 0]
+    # the tangent w through the layers (its k-th entry at each layer's input)
+    T = W.copy()
+    tangents = []
+    for (k, (_, _, slope)) in zip(maps.conditioners, layers, strict=True):
+        tangents.append(T[:, k].copy())
+        T += slope * T[:, k][:, None]
+    lam = np.vstack([P, -P.sum(axis=0, keepdims=True)])
+    nu = -P
+    th = maps.weights
+    grad = np.empty_like(th)
+    for layer in range(len(layers) - 1, -1, -1):
+        k = maps.conditioners[layer]
+        F, dF, _ = layers[layer]
+        vk = tangents[layer]
+        grad[layer] = F.T @ lam + (dF[:n] * vk[:, None]).T @ nu
+        a = lam @ th[layer].T                     # (n + 1, M)
+        b = nu @ th[layer].T                      # (n, M)
+        lam[:, k] += np.einsum("nm,nm->n", dF, a)
+        lam[:n, k] -= vk * np.einsum("nm,nm->n", F[:n] * maps.frequencies[layer] ** 2, b)
+        nu[:, k] += np.einsum("nm,nm->n", dF[:n], b)
+    for layer, k in enumerate(maps.conditioners):
+        grad[layer, :, k] = 0.0
+    return loss, grad
+
+
 def fit_couplings(U: np.ndarray, targets: np.ndarray, maps: CouplingMaps, *, ridge: float,
-                  max_iter: int, tol: float = 1e-10) -> tuple[CouplingMaps, dict]:
-    """θ minimizing :func:`matching_loss` by L-BFGS-B (scipy) from ``maps.weights``.
+                  max_iter: int, tol: float = 1e-10,
+                  directions: tuple[np.ndarray, np.ndarray] | None = None,
+                  direction_weight: float = 0.0) -> tuple[CouplingMaps, dict]:
+    """θ minimizing :func:`matching_loss` (relative to its value at φ = identity) plus
+    ``direction_weight`` × :func:`direction_loss` at ``directions`` = (points, velocities),
+    by L-BFGS-B (scipy) from ``maps.weights``.
 
     Returns
     -------
     maps : CouplingMaps
         With the fitted weights.
     info : dict
-        ``loss`` (final, relative to the loss of φ = identity), ``n_iter``, ``status``.
+        ``loss`` (final, the matching's share relative to the loss of φ = identity),
+        ``direction_loss`` (final mean 1 + cos, nan without ``directions``), ``n_iter``,
+        ``status``.
     """
     from scipy.optimize import minimize
 
     shape = maps.weights.shape
     base = 0.5 * float(np.sum((U - targets) ** 2)) or 1.0
+    use_dir = directions is not None and direction_weight > 0.0
 
     def fun(flat: np.ndarray) -> tuple[float, np.ndarray]:
         m = CouplingMaps(maps.conditioners, maps.frequencies, maps.phases,
                          flat.reshape(shape))
         loss, grad = matching_loss(m, U, targets, ridge)
-        return loss / base, grad.ravel() / base
+        loss, grad = loss / base, grad / base
+        if use_dir:
+            dl, dg = direction_loss(m, *directions)
+            loss, grad = loss + direction_weight * dl, grad + direction_weight * dg
+        return loss, grad.ravel()
 
     res = minimize(fun, maps.weights.ravel(), jac=True, method="L-BFGS-B",
                    options={"maxiter": int(max_iter), "ftol": tol, "gtol": 1e-12})
@@ -290,7 +382,10 @@ def fit_couplings(U: np.ndarray, targets: np.ndarray, maps: CouplingMaps, *, rid
     for layer, k in enumerate(maps.conditioners):
         theta[layer, :, k] = 0.0
     fitted = CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, theta)
-    return fitted, {"loss": float(res.fun), "n_iter": int(res.nit), "status": str(res.message)}
+    match = matching_loss(fitted, U, targets, ridge)[0] / base
+    dl = direction_loss(fitted, *directions)[0] if use_dir else float("nan")
+    return fitted, {"loss": float(match), "direction_loss": float(dl), "n_iter": int(res.nit),
+                    "status": str(res.message)}
 
 
 def latent_pullback(U: np.ndarray, maps: CouplingMaps | list, latent_target: np.ndarray
@@ -775,3 +870,29 @@ def line_targets(path: np.ndarray, attractor: np.ndarray) -> np.ndarray:
     norm = float(np.linalg.norm(start))
     direction = start / norm if norm > 0 else np.eye(len(attractor))[0]
     return attractor + remaining[:, None] * direction
+
+
+def direction_points(U: np.ndarray, V: np.ndarray, n_max: int, *, zero_fraction: float = 1e-3
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The points and unit velocities :func:`direction_loss` is taken over.
+
+    Drops the points at the attractor and those whose speed is at most ``zero_fraction`` of
+    the top speed (no direction there: the rest that ends each demonstration), then keeps at
+    most ``n_max`` of the rest, evenly spaced in their order (deterministic).
+
+    Parameters
+    ----------
+    U, V : ndarray (n, d)
+        Normalized points and their velocities.
+    n_max : int
+
+    Returns
+    -------
+    points, directions : ndarray (m, d), m ≤ n_max
+    """
+    speed = np.sqrt(np.einsum("nd,nd->n", V, V))
+    keep = np.flatnonzero((speed > zero_fraction * float(speed.max(initial=0.0)))
+                          & (np.einsum("nd,nd->n", U, U) > 0.0))
+    if len(keep) > n_max:
+        keep = keep[np.unique(np.linspace(0, len(keep) - 1, n_max).round().astype(int))]
+    return U[keep], V[keep] / speed[keep, None]
