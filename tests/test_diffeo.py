@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from stableds import Demonstrations, DiffeoDS, load, rollout, save
 from stableds.ds.base import off_data_weight
-from stableds.ds.diffeo import DIRECTION_POINTS
+from stableds.ds.diffeo import DIRECTION_POINTS, DIRECTION_WEIGHT
 from stableds.exceptions import DataError, ModelFileError
 from stableds.math import diffeo as D
 from stableds.methods import make_model
@@ -40,6 +40,20 @@ def _turning_demos(d: int = 2, n_demos: int = 3) -> Demonstrations:
             p[:, 2] = 3.0 * np.sin(np.pi * t) * (1.0 - t)
         pos.append(p)
     return Demonstrations.from_arrays(pos, dt=0.02, attractor=np.zeros(d))
+
+
+def _numeric_gradient(loss, maps: D.CouplingMaps, h: float = 1e-6) -> np.ndarray:
+    """Central differences of loss(maps) in each free weight (column k_l stays 0)."""
+    num = np.zeros_like(maps.weights)
+    for idx in np.ndindex(num.shape):
+        if idx[2] == maps.conditioners[idx[0]]:
+            continue
+        for sign in (1, -1):
+            th = maps.weights.copy()
+            th[idx] += sign * h
+            num[idx] += sign * loss(D.CouplingMaps(maps.conditioners, maps.frequencies,
+                                                   maps.phases, th)) / (2 * h)
+    return num
 
 
 @pytest.fixture(scope="module")
@@ -73,15 +87,7 @@ def test_matching_gradient_matches_finite_differences():
     rng = np.random.default_rng(1)
     U, Q = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
     _, grad = D.matching_loss(maps, U, Q, ridge=1e-2)
-    num = np.zeros_like(grad)
-    for idx in np.ndindex(grad.shape):
-        if idx[2] == maps.conditioners[idx[0]]:
-            continue
-        for sign in (1, -1):
-            th = maps.weights.copy()
-            th[idx] += sign * 1e-6
-            m = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, th)
-            num[idx] += sign * D.matching_loss(m, U, Q, ridge=1e-2)[0] / 2e-6
+    num = _numeric_gradient(lambda m: D.matching_loss(m, U, Q, ridge=1e-2)[0], maps)
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-6)
 
 
@@ -91,15 +97,7 @@ def test_direction_gradient_matches_finite_differences(d):
     rng = np.random.default_rng(2)
     U, V = rng.normal(size=(25, d)), rng.normal(size=(25, d))
     _, grad = D.direction_loss(maps, U, V)
-    num = np.zeros_like(grad)
-    for idx in np.ndindex(grad.shape):
-        if idx[2] == maps.conditioners[idx[0]]:
-            continue
-        for sign in (1, -1):
-            th = maps.weights.copy()
-            th[idx] += sign * 1e-6
-            m = D.CouplingMaps(maps.conditioners, maps.frequencies, maps.phases, th)
-            num[idx] += sign * D.direction_loss(m, U, V)[0] / 2e-6
+    num = _numeric_gradient(lambda m: D.direction_loss(m, U, V)[0], maps)
     assert np.abs(grad).max() > 1e-3
     assert np.allclose(grad, num, rtol=1e-5, atol=1e-7)
 
@@ -302,6 +300,10 @@ def test_bad_input_is_refused_clearly():
         DiffeoDS(n_layers="many").fit(demos)
     with pytest.raises(ValueError, match="bandwidth must be one of 'auto'"):
         DiffeoDS(bandwidth="wide").fit(demos)
+    with pytest.raises(ValueError, match="direction_weight must be one of 'auto'"):
+        DiffeoDS(direction_weight="strong").fit(demos)
+    with pytest.raises(ValueError, match="direction_weight"):
+        DiffeoDS(direction_weight=-0.1).fit(demos)
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -340,6 +342,15 @@ def test_demos_of_different_shapes_are_unrolled_one_by_one():
                                       attractor=np.zeros(2))
     model = DiffeoDS(**SMALL).fit(both)
     assert model.fit_info_["paths"] == "each" and model.fit_info_["path_spread"] > 0.4
+    # direction_weight="auto": the direction term with one line per demo only
+    assert model.fit_info_["direction_weight"] == DIRECTION_WEIGHT > 0
+    assert np.isfinite(model.fit_info_["direction_loss"])
+    plain = DiffeoDS(**SMALL, direction_weight=0.0).fit(both)
+    assert not np.array_equal(plain.weights_, model.weights_)
+    auto_one = DiffeoDS(**SMALL).fit(one)
+    assert auto_one.fit_info_["direction_weight"] == 0.0
+    assert np.array_equal(auto_one.weights_,
+                          DiffeoDS(**SMALL, direction_weight=0.0).fit(one).weights_)
     pred = model.predict(both.X)
     cos = np.sum(pred * both.X_dot, axis=1) / (
         np.linalg.norm(pred, axis=1) * np.linalg.norm(both.X_dot, axis=1) + 1e-300)

@@ -107,7 +107,7 @@ OFF_DATA_SPEED = 1.0
 #: training points (:func:`~stableds.math.diffeo.direction_points`).
 DIRECTION_POINTS = 100
 
-#: Default ``direction_weight``.
+#: ``direction_weight="auto"``: the weight when each demo is unrolled on its own line.
 DIRECTION_WEIGHT = 0.01
 
 
@@ -164,14 +164,18 @@ class DiffeoDS(DynamicalSystem):
         L-BFGS iterations of the matching.
     ridge : float, default 1e-4
         Penalty on the squared feature weights of the matching.
-    direction_weight : float, default ``DIRECTION_WEIGHT``
+    direction_weight : float or "auto", default "auto"
         Weight of the matching's direction term: the field's mean direction error
         1 − cos∠(ẋ, f(x)) over up to ``DIRECTION_POINTS`` training points
         (:func:`~stableds.math.diffeo.direction_loss`), added to the path matching (whose
-        loss is relative to its value at φ = identity). The path matching unrolls one mean
-        path (or each demo) and leaves the direction free wherever the demos stray from it
-        (their starts, their approach to rest, sharp corners); this term fits the
-        demonstrated directions there too. 0: the path matching alone.
+        loss is relative to its value at φ = identity); 0: the path matching alone. The
+        path matching leaves the direction free wherever the demos stray from the matched
+        paths. ``"auto"``: ``DIRECTION_WEIGHT`` (0.01) when each demo is unrolled on its
+        own line (``paths`` "each", resolved), where the demos are different motions that
+        meet or start near one another and the term sets the direction where their lines
+        conflict; 0 with one mean path, where the demos' strays from it are variations of
+        one motion: fitting them follows the training demos more closely but the field
+        then generalizes worse to new demonstrations of the same motion.
     speed_model : {"distance", "ratio"}, default "distance"
         How the speed factor s = s_floor + e^σ μ scales the unit field −a J_φ⁻¹(φ(u) − z*):
         ``"distance"``: μ = ‖φ(u) − z*‖ / ‖J_φ⁻¹(φ(u) − z*)‖, so the free part of the speed
@@ -249,7 +253,7 @@ class DiffeoDS(DynamicalSystem):
     def __init__(self, *, n_layers: int | str = "auto", n_features: int = 64,
                  bandwidth: float | str = "auto",
                  paths: str = "auto", n_path_points: int = 200, max_iter: int = 500,
-                 ridge: float = 1e-4, direction_weight: float = DIRECTION_WEIGHT,
+                 ridge: float = 1e-4, direction_weight: float | str = "auto",
                  speed_model: str = "distance",
                  speed_radius: float | tuple[float, ...] = (0.5, 0.15),
                  speed_ridge: float = 1e-2, off_data: str = "contract",
@@ -288,8 +292,9 @@ class DiffeoDS(DynamicalSystem):
         bandwidth = (BANDWIDTH_2D * np.sqrt(2.0 / d) if _is_auto(self.bandwidth, "bandwidth")
                      else check_positive_float(self.bandwidth, "bandwidth"))
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
-        direction_weight = check_positive_float(self.direction_weight, "direction_weight",
-                                                allow_zero=True)
+        auto_direction = _is_auto(self.direction_weight, "direction_weight")
+        if not auto_direction:
+            check_positive_float(self.direction_weight, "direction_weight", allow_zero=True)
         speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
         radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
@@ -310,6 +315,8 @@ class DiffeoDS(DynamicalSystem):
         mode = self.paths if self.paths != "auto" else \
             ("each" if spread > PATH_SPREAD else "mean")
         chosen = each if mode == "each" else mean[None]
+        direction_weight = ((DIRECTION_WEIGHT if mode == "each" else 0.0) if auto_direction
+                            else float(self.direction_weight))
         path = np.vstack([(p - attractor) / scale for p in chosen])
         targets = np.vstack([line_targets((p - attractor) / scale, np.zeros(d))
                              for p in chosen])
@@ -359,6 +366,7 @@ class DiffeoDS(DynamicalSystem):
             OFF_DATA_SPEED * float(np.sqrt(np.max(np.einsum("nd,nd->n", X_dot, X_dot))))
         self._after_load()
         self.fit_info_ = {"paths": mode, "path_spread": spread, "matching_loss": info["loss"],
+                          "direction_weight": direction_weight,
                           "direction_loss": info.get("direction_loss", float("nan")),
                           "n_iter": info["n_iter"],
                           "status": info["status"], "matching_time_s": t1 - t0,
