@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -636,30 +636,68 @@ def scheduling_temperature(setting: float | str, X: np.ndarray, X_dot: np.ndarra
     setting = check_temperature(setting)
     if not isinstance(setting, str):
         return setting
+
+    def caches() -> Iterator[tuple[float, dict]]:
+        for tau in TEMPERATURE_LADDER:
+            cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
+            if resolve is not None and tau > 1.0:
+                cache = mixture_cache(weights, means, covariances,
+                                      *resolve(mixture_gamma(X, cache)), temperature=tau)
+            yield tau, cache
+    return smoothest_field(caches(), X, X_dot, attractor, demos, default=1.0)
+
+
+def smoothest_field(candidates: Iterable[tuple[Any, dict]], X: np.ndarray, X_dot: np.ndarray,
+                    attractor: np.ndarray, demos: Demonstrations | None, *, default: Any
+                    ) -> Any:
+    """The first of a sequence of fields that passes the turn check within the error budget:
+    the search of :func:`scheduling_temperature`, over any candidates.
+
+    The first candidate is the reference: the others may raise its mean training velocity
+    error (1/N) Σ ‖f(x_n) − ẋ_n‖ by at most ``TEMPERATURE_ERROR_BUDGET``. The first candidate
+    within the budget whose field turns by at most ``TURN_LIMIT_DEG`` over every checked step
+    of :func:`turn_step` along every demonstration (:func:`field_turn_excess`) wins; where none
+    does, the earliest with the fewest failing steps. The candidates are consumed lazily, so a
+    later one is only built when the earlier ones failed.
+
+    Parameters
+    ----------
+    candidates : iterable of (key, cache)
+        The key to return and the field as a :func:`mixture_cache`, reference first.
+    X, X_dot : ndarray (N, d)
+        Training positions and velocities (the error budget).
+    attractor : ndarray (d,)
+    demos : Demonstrations, optional
+        The paths; without them (or with paths of zero length) ``default`` is returned and no
+        candidate is built.
+    default : object
+        The key returned without paths.
+
+    Returns
+    -------
+    object
+        The winning candidate's key.
+    """
     paths = [] if demos is None else [np.asarray(p, dtype=float) for p in demos.positions]
     paths = [p for p in paths if _arc_length(p) > 0]
     if not paths:
-        return 1.0
+        return default
     step = turn_step(paths, demos.length_unit)
     paths = [resample_by_arc_length(p, step) for p in paths]
     keep = checked_steps(paths, attractor)
-    best, budget = (np.inf, 1.0), np.inf
-    for tau in TEMPERATURE_LADDER:
-        cache = mixture_cache(weights, means, covariances, A, b, temperature=tau)
-        if resolve is not None and tau > 1.0:
-            cache = mixture_cache(weights, means, covariances,
-                                  *resolve(mixture_gamma(X, cache)), temperature=tau)
+    best, budget = (np.inf, default), None
+    for key, cache in candidates:
         error = float(np.mean(np.linalg.norm(mixture_velocity(X, cache) - X_dot, axis=1)))
-        if tau == 1.0:
+        if budget is None:
             budget = (1.0 + TEMPERATURE_ERROR_BUDGET) * error
         elif error > budget:
             continue
         n_over = field_turn_excess(lambda P, c=cache: mixture_velocity(P, c), paths,
                                    attractor, keep=keep)[0]
         if n_over == 0:
-            return tau
+            return key
         if n_over < best[0]:
-            best = (n_over, tau)
+            best = (n_over, key)
     return best[1]
 
 

@@ -30,6 +30,7 @@ from ..optim.seds import (
     component_margins,
     drop_unused_components,
     feasible_initial_guess,
+    floored_initial_guess,
     joint_gaussians,
     seds_bic,
     solve_seds,
@@ -46,7 +47,9 @@ from .base import (
     mixture_velocity,
     off_data_field,
     scheduling_temperature,
+    smoothest_field,
     state_array,
+    turn_step,
 )
 
 #: ``margin="auto"``: set-wide margin ε = AUTO_MARGIN[objective] · (RMS velocity / RMS
@@ -85,6 +88,14 @@ SEDS_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.3}
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
 SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
+#: ``temperature="auto"`` (MSE): when the fitted field fails the turn check, the solve is
+#: continued from it with every Σ_x floored at (c·h)² I, h the check's step
+#: (:func:`~stableds.ds.base.turn_step`, 1 mm), for each (c, held parameters) of this ladder
+#: in turn, first with every parameter free, then with the means and priors held at the
+#: fit's (which keeps the optimizer from moving the components apart to sharpen the switches
+#: again); the first that passes within the error budget is kept (see the class docstring).
+SMOOTH_FLOORS = ((1.0, ()), (2.0, ()), (2.0, ("weights", "means")),
+                 (3.0, ("weights", "means")), (4.0, ("weights", "means")))
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -355,6 +366,9 @@ class SEDS(LinearMixtureDS):
                     tau)
         if objective == "mse":
             far = solve_far
+            if self.temperature == "auto":
+                result, n_iter = self._smoothed(result, far, E, V, margins, reg, max_iter, tol,
+                                                n_iter, X, X_dot, attractor, sx, sv, demos)
         if objective == "likelihood" and far is not None:
             # Appended after the solve: the learned priors make room for it (Σ π = 1).
             p = result.params
@@ -373,6 +387,38 @@ class SEDS(LinearMixtureDS):
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
                               status="certificate_failed", solver="L-BFGS-B")
+
+    def _smoothed(self, result: SedsResult, far: FarField | None, E: np.ndarray,
+                  V: np.ndarray, margins: np.ndarray | float, reg: float, max_iter: int,
+                  tol: float, n_iter: int, X: np.ndarray, X_dot: np.ndarray,
+                  attractor: np.ndarray, sx: float, sv: float,
+                  demos: Demonstrations | None) -> tuple[SedsResult, int]:
+        """The fit, or its continuation under the first covariance floor of ``SMOOTH_FLOORS``
+        whose field passes the turn check within the error budget
+        (:func:`~stableds.ds.base.smoothest_field`; a fit that passes is returned unchanged
+        and nothing is solved again). Returns the result and the iterations so far."""
+        iters = [n_iter]
+
+        def candidates():
+            yield result, mixture_cache(*_mixture(result, far, attractor, sx, sv))
+            step = turn_step([np.asarray(p, dtype=float) for p in demos.positions],
+                             demos.length_unit) / sx
+            K, d = result.params.means.shape
+            for c, held in SMOOTH_FLOORS:
+                floor = (c * step) ** 2
+                init = floored_initial_guess(result.params, floor, margins, reg,
+                                             self._size_scale())
+                current = solve_seds(E, V, init, objective="mse", margin=margins, reg=reg,
+                                     max_iter=max_iter, tol=tol, far=far,
+                                     size_scale=self._size_scale(),
+                                     cov_floor=np.broadcast_to(floor * np.eye(d), (K, d, d)),
+                                     fixed=held, stage=f"SEDS smoothing, floor {c:g} steps")
+                iters[0] += current.n_iter
+                yield current, mixture_cache(*_mixture(current, far, attractor, sx, sv))
+        if demos is None:
+            return result, n_iter
+        return smoothest_field(candidates(), X, X_dot, attractor, demos,
+                               default=result), iters[0]
 
     def _drop_and_resolve(self, result: SedsResult, E: np.ndarray, V: np.ndarray,
                           far: FarField | None, margins: np.ndarray | float, objective: str,
@@ -472,10 +518,7 @@ class SEDS(LinearMixtureDS):
                n_iter: int, demos: Demonstrations | None = None) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
-        A = (sv / sx) * p.A
-        b = -A @ attractor
-        mu_x = attractor + sx * p.means
-        cov_x = sx ** 2 * p.cov_x
+        _, mu_x, cov_x, A, b = _mixture(result, far, attractor, sx, sv)
         jm, jc = joint_gaussians(p)
         scale = np.concatenate([np.full(d, sx), np.full(d, sv)])
         self.joint_means_ = jm * scale
@@ -567,6 +610,15 @@ class SEDS(LinearMixtureDS):
                             f"{Va.shape}.")
         return gmm_log_likelihood(np.hstack([Xa, Va]), self.weights_, self.joint_means_,
                                   self.joint_covariances_)
+
+
+def _mixture(result: SedsResult, far: FarField | None, attractor: np.ndarray, sx: float,
+             sv: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The scheduling mixture and systems of a solve in data units (the far field last):
+    weights (K',), means (K', d), covariances (K', d, d), A (K', d, d), b (K', d)."""
+    p = with_far_field(result.params, far)
+    A = (sv / sx) * p.A
+    return p.weights, attractor + sx * p.means, sx ** 2 * p.cov_x, A, -A @ attractor
 
 
 def _thinning_step(n: int, d: int, k_max: int, select_points: int) -> int:

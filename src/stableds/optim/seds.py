@@ -51,6 +51,7 @@ __all__ = [
     "SedsParams",
     "SedsResult",
     "feasible_initial_guess",
+    "floored_initial_guess",
     "component_margins",
     "FarField",
     "with_far_field",
@@ -65,6 +66,9 @@ __all__ = [
 ]
 
 OBJECTIVES = ("mse", "likelihood")
+#: ``solve_seds(fixed=)``: the parameters that can be held at their initial values, and
+#: their block of :class:`SedsLayout`.
+FIXABLE = {"weights": "w", "means": "m"}
 #: Iterations over which :func:`solve_seds`'s stalling rule measures the decrease of J.
 STALL_WINDOW = 25
 
@@ -180,6 +184,9 @@ class SedsLayout:
         τ ≥ 1 of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) the MSE objective fits
         the field with (the far field's included), the τ the model will be evaluated with
         (:func:`stableds.ds.base.mixture_cache`); the likelihood does not use it.
+    cov_floor : ndarray (K, d, d), optional
+        F_k ⪰ 0 added to every Σ_x: Σ_x = L Lᵀ + δI + F_k ⪰ δI + F_k, so no component can be
+        narrower than F_k (:func:`floored_initial_guess`). None: no floor beyond δ.
     """
 
     n_components: int
@@ -190,6 +197,12 @@ class SedsLayout:
     far: FarField | None = None
     size_scale: float = 0.0
     temperature: float = 1.0
+    cov_floor: np.ndarray | None = None
+
+    def floor(self) -> np.ndarray | float:
+        """δI + F_k, the least Σ_x of every component: (K, d, d), or δ·I as (d, d)."""
+        eye = self.reg * np.eye(self.n_dims)
+        return eye if self.cov_floor is None else eye + self.cov_floor
 
     @property
     def margins(self) -> np.ndarray:
@@ -274,7 +287,7 @@ def _decode(theta: np.ndarray, layout: SedsLayout) -> dict[str, np.ndarray]:
     L = _tri_from_vec(theta[blk["L"]], K, d, log_diag=True)
     B = _tri_from_vec(theta[blk["B"]], K, d, log_diag=False)
     S = _tri_from_vec(theta[blk["S"]], K, d, log_diag=False, strict=True)
-    cov_x = L @ np.swapaxes(L, 1, 2) + layout.reg * eye
+    cov_x = L @ np.swapaxes(L, 1, 2) + layout.floor()
     eps = layout.margins_for(cov_x)
     out = {
         "log_softmax": w - (w.max() + np.log(np.sum(np.exp(w - w.max())))),
@@ -324,7 +337,7 @@ def pack_parameters(params: SedsParams, layout: SedsLayout) -> np.ndarray:
     """
     d = layout.n_dims
     eye = np.eye(d)
-    L = _chol(params.cov_x - layout.reg * eye, "cov_x")
+    L = _chol(params.cov_x - layout.floor(), "cov_x")
     M = -symmetrize(params.A) - 0.5 * layout.margins_for(params.cov_x)[:, None, None] * eye
     if np.linalg.eigvalsh(M).min() < -1e-9 * max(1.0, float(np.abs(M).max())):
         raise ValueError("params.A violates A + Aᵀ ⪯ -margin·I; transform it first with "
@@ -508,6 +521,33 @@ def feasible_initial_guess(weights: np.ndarray, joint_means: np.ndarray,
                       A=A_new, cond_cov=C)
 
 
+def floored_initial_guess(params: SedsParams, floor: float, margin: float | np.ndarray,
+                          reg: float, size_scale: float = 0.0) -> SedsParams:
+    """``params`` moved into the feasible set of a covariance floor Σ_x ⪰ (``floor`` + δ)I.
+
+    Every eigenvalue of Σ_x below floor + 2δ is raised to it (the wider directions are
+    kept), and the result is made feasible as an EM fit is (:func:`feasible_initial_guess`:
+    A_k keeps its skew part and is projected onto the margins, which grow with the wider
+    Σ_x when ``size_scale`` > 0; C_k, μ_x and π_k are kept).
+
+    Parameters
+    ----------
+    params : SedsParams
+        A solution in the attractor frame, scaled data.
+    floor : float
+        f ≥ 0: the least variance of every component in every direction, beyond δ.
+    margin, reg, size_scale
+        As for :func:`feasible_initial_guess`.
+    """
+    lam, V = np.linalg.eigh(params.cov_x)
+    cov_x = symmetrize((V * np.maximum(lam, float(floor) + 2.0 * reg)[:, None, :])
+                       @ np.swapaxes(V, 1, 2))
+    joint_means, joint_covs = joint_gaussians(replace(params, cov_x=cov_x))
+    out = feasible_initial_guess(params.weights, joint_means, joint_covs, margin, reg,
+                                 size_scale)
+    return replace(out, weights=params.weights, cond_cov=params.cond_cov)
+
+
 def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: float, *,
                       inward: float | None = None) -> np.ndarray:
     """Per-component margins ε_k = b_k · max(1, ρ_k) from an EM fit on scaled data.
@@ -550,7 +590,8 @@ def component_margins(joint_means: np.ndarray, joint_covs: np.ndarray, base: flo
 def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective: str,
                margin: float | np.ndarray, reg: float, max_iter: int = 500,
                tol: float = 1e-4, far: FarField | None = None, size_scale: float = 0.0,
-               temperature: float = 1.0, stage: str = "SEDS") -> SedsResult:
+               temperature: float = 1.0, cov_floor: np.ndarray | None = None,
+               fixed: tuple[str, ...] = (), stage: str = "SEDS") -> SedsResult:
     """Minimize the SEDS objective from a feasible ``init`` by L-BFGS-B on :func:`pack_parameters`.
 
     Parameters
@@ -566,6 +607,10 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
         s of :class:`SedsLayout` (margins that grow with the component's size).
     temperature : float
         τ of :class:`SedsLayout` (the scheduling weights the MSE is measured with).
+    cov_floor : ndarray (K, d, d), optional
+        F_k of :class:`SedsLayout`: Σ_x ⪰ δI + F_k; ``init`` must lie above it.
+    fixed : tuple of {"weights", "means"}
+        Parameters held at their values in ``init`` (bounds of L-BFGS-B).
     far : FarField, optional
         A fixed extra component taken into account by the objective; ``result.params`` holds
         the learned components only (priors summing to 1 − far.weight), see
@@ -588,9 +633,20 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     """
     K, d = init.weights.shape[0], X.shape[1]
     margin = float(margin) if np.ndim(margin) == 0 else tuple(float(m) for m in margin)
-    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale, float(temperature))
+    layout = SedsLayout(K, d, objective, margin, reg, far, size_scale, float(temperature),
+                        None if cov_floor is None else np.asarray(cov_floor, dtype=float))
     theta0 = pack_parameters(init, layout)
     C = init.cond_cov
+    bounds = None
+    if fixed:
+        blk = layout.blocks()
+        bounds = [(None, None)] * layout.size
+        for name in fixed:
+            if name not in FIXABLE:
+                raise ValueError(f"fixed must name parameters of {tuple(FIXABLE)}; got "
+                                 f"{name!r}.")
+            sl = blk[FIXABLE[name]]
+            bounds[sl] = [(v, v) for v in theta0[sl]]
 
     def raw(t: np.ndarray) -> tuple[float, np.ndarray]:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -626,7 +682,7 @@ def solve_seds(X: np.ndarray, X_dot: np.ndarray, init: SedsParams, *, objective:
     for _attempt in range(2):
         history.clear()
         with threadpool_limits(limits=1):  # tiny BLAS calls: threads only add overhead
-            res = minimize(fun, theta, jac=True, method="L-BFGS-B", callback=stall,
+            res = minimize(fun, theta, jac=True, method="L-BFGS-B", callback=stall, bounds=bounds,
                            options={"maxiter": max(max_iter - n_iter, 1),
                                     "ftol": 1e-12, "gtol": 1e-9,
                                     "maxcor": 20})
