@@ -154,13 +154,16 @@ class SEDS(LinearMixtureDS):
         τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
         :class:`~stableds.ds.lpvds.LPVDS`); it keeps the certificate (each A_k is certified on
         its own). A number: the MSE objective is measured with these weights (the likelihood
-        does not see them). ``"auto"``: applied after the solve, the smallest τ that passes
-        the turn check within the 5 % training-error budget
-        (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
-        the untempered posterior, so the budget mostly keeps τ = 1. (Re-solving at the τ
-        tried does not smooth the field: tempering equals the plain posterior of
-        (π'_k, τΣ_k), so the fit narrows Σ_k by about 1/τ and the switches come back;
-        ``benchmarks/README.md``, "SEDS: why the defaults".)
+        does not see them). ``"auto"`` (MSE): a fit whose field fails the turn check (no
+        1 mm step along a demonstration may turn it by more than 20°,
+        :func:`~stableds.ds.base.smoothest_field`) is solved again under a floor on every
+        Σ_x, the first of ``SMOOTH_FLOORS`` that passes within the 5 % training-error budget
+        (see Notes); then, as for the likelihood, the smallest τ applied after the solve that
+        passes within the budget (:func:`~stableds.ds.base.scheduling_temperature`). A fit
+        that passes keeps its solve and τ = 1. (Re-solving at a τ does not smooth the
+        field: tempering equals the plain posterior of (π'_k, τΣ_k), so the fit narrows Σ_k
+        by about 1/τ and the switches come back; ``benchmarks/README.md``, "SEDS: why the
+        defaults".)
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
         (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
@@ -250,6 +253,18 @@ class SEDS(LinearMixtureDS):
     outside it, into ẋ = −ρ(x − x*), ρ the data's rate: the fit on the demonstrations is
     unchanged and the certificate covers the blend (its A_0 is one more system of the QLF
     check).
+
+    *Smoothness* (``temperature="auto"``, MSE). The field's sharp turns sit where the
+    responsibilities switch from one narrow component to the next within a step, a switch
+    over a length of about 4σ²/Δμ (σ the widths across the switch, Δμ the means' spacing).
+    When the fit fails the turn check, the solve is continued from it with Σ_x ⪰ (c·h)² I, h
+    the check's step (1 mm; :func:`~stableds.ds.base.turn_step`), for the (c, held) of
+    ``SMOOTH_FLOORS`` in turn: c = 1 and 2 with every parameter free, then c = 2, 3, 4 with
+    the means and priors held at the fit's, since a free solve moves the means apart to make
+    the switch sharp again (:func:`~stableds.optim.seds.floored_initial_guess`,
+    ``solve_seds(cov_floor=, fixed=)``). The first within the error budget that passes is
+    kept; where none passes, the one with the fewest failing steps. The certificate does
+    not depend on Σ_x, so every floor keeps it.
 
     The measurements behind these rules and the variants that were tried and rejected are in
     ``benchmarks/README.md`` ("SEDS on the 26 single-pattern LASA shapes", "SEDS: why the
