@@ -1,5 +1,5 @@
 """SEDS' smoothing inside the solve (issue 17 item 5): every candidate that
-``SEDS(temperature="auto")`` judges, per data set.
+``SEDS(covariance_floor="auto")`` judges, per data set.
 
 A fit whose field fails the turn check is solved again under the covariance floors of
 ``stableds.ds.seds.SMOOTH_FLOORS``; :func:`stableds.ds.base.smoothest_field` keeps the first
@@ -78,7 +78,7 @@ def main() -> None:
         demos = _load(name)
         print(name, flush=True)
         t0 = time.process_time()
-        model = seds_module.SEDS().fit(demos)
+        model = seds_module.SEDS(covariance_floor="auto").fit(demos)
         print(f"  fit CPU {time.process_time() - t0:.1f} s, K = {model.n_components_}, "
               f"τ = {model.temperature_:g}, certificate holds: "
               f"{model.stability_certificate().holds}", flush=True)

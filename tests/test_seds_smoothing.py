@@ -184,7 +184,10 @@ def _turns_and_error(model, demos):
 def test_auto_smooths_a_sharp_seds_fit_inside_the_solve_within_the_budget():
     demos = load_lasa("Angle", subsample=10)
     plain = SEDS(n_components=6, max_iter=300, temperature=1.0).fit(demos)
-    smooth = SEDS(n_components=6, max_iter=300).fit(demos)
+    smooth = SEDS(n_components=6, max_iter=300, covariance_floor="auto").fit(demos)
+    # The default keeps the fit (no floor).
+    default = SEDS(n_components=6, max_iter=300).fit(demos)
+    np.testing.assert_array_equal(default.covariances_, plain.covariances_)
     n_plain, e_plain = _turns_and_error(plain, demos)
     n_smooth, e_smooth = _turns_and_error(smooth, demos)
     assert n_plain > 0 and n_smooth == 0
@@ -198,10 +201,16 @@ def test_auto_smooths_a_sharp_seds_fit_inside_the_solve_within_the_budget():
 
 
 @pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
+def test_the_floor_setting_is_checked():
+    with pytest.raises(ValueError, match="covariance_floor"):
+        SEDS(covariance_floor="on").fit(load_lasa("CShape", subsample=20))
+
+
+@pytest.mark.filterwarnings("ignore::stableds.exceptions.ConvergenceWarning")
 def test_auto_keeps_a_fit_that_passes_unchanged():
     demos = load_lasa("CShape", subsample=10)
     plain = SEDS(n_components=6, max_iter=300, temperature=1.0).fit(demos)
-    auto = SEDS(n_components=6, max_iter=300).fit(demos)
+    auto = SEDS(n_components=6, max_iter=300, covariance_floor="auto").fit(demos)
     assert _turns_and_error(plain, demos)[0] == 0
     assert auto.n_iter_ == plain.n_iter_ and auto.temperature_ == 1.0
     np.testing.assert_array_equal(auto.A_, plain.A_)

@@ -88,7 +88,8 @@ SEDS_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.3}
 #: ``optim.seds.component_margins``), in between with the cosine of their mean velocity to
 #: the direction of the target (for the likelihood the same as the set-wide floor).
 SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
-#: ``temperature="auto"`` (MSE): when the fitted field fails the turn check, the solve is
+#: ``covariance_floor="auto"`` with ``temperature="auto"`` (MSE): when the fitted field
+#: fails the turn check, the solve is
 #: continued from it with every Σ_x floored at (c·h)² I, h the check's step
 #: (:func:`~stableds.ds.base.turn_step`, 1 mm), for each (c, held parameters) of this ladder
 #: in turn, first with every parameter free, then with the means and priors held at the
@@ -96,6 +97,8 @@ SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
 #: again); the first that passes within the error budget is kept (see the class docstring).
 SMOOTH_FLOORS = ((1.0, ()), (2.0, ()), (2.0, ("weights", "means")),
                  (3.0, ("weights", "means")), (4.0, ("weights", "means")))
+#: Settings of ``covariance_floor``.
+COVARIANCE_FLOORS = ("none", "auto")
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -154,16 +157,23 @@ class SEDS(LinearMixtureDS):
         τ of the scheduling weights γ_k ∝ (π_k N(x | k))^(1/τ) (see
         :class:`~stableds.ds.lpvds.LPVDS`); it keeps the certificate (each A_k is certified on
         its own). A number: the MSE objective is measured with these weights (the likelihood
-        does not see them). ``"auto"`` (MSE): a fit whose field fails the turn check (no
-        1 mm step along a demonstration may turn it by more than 20°,
-        :func:`~stableds.ds.base.smoothest_field`) is solved again under a floor on every
-        Σ_x, the first of ``SMOOTH_FLOORS`` that passes within the 5 % training-error budget
-        (see Notes); then, as for the likelihood, the smallest τ applied after the solve that
-        passes within the budget (:func:`~stableds.ds.base.scheduling_temperature`). A fit
-        that passes keeps its solve and τ = 1. (Re-solving at a τ does not smooth the
+        does not see them). ``"auto"``: applied after the solve, the smallest τ that passes
+        the turn check within the 5 % training-error budget
+        (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
+        the untempered posterior, so the budget mostly keeps τ = 1 (``covariance_floor``
+        smooths inside the solve). (Re-solving at a τ does not smooth the
         field: tempering equals the plain posterior of (π'_k, τΣ_k), so the fit narrows Σ_k
         by about 1/τ and the switches come back; ``benchmarks/README.md``, "SEDS: why the
         defaults".)
+    covariance_floor : {"none", "auto"}, default "none"
+        ``"auto"`` (MSE, with ``temperature="auto"``): a fit whose field fails the turn
+        check (no 1 mm step along a demonstration may turn it by more than 20°,
+        :func:`~stableds.ds.base.smoothest_field`) is solved again under a floor on every
+        Σ_x, the first of ``SMOOTH_FLOORS`` that passes within the 5 % training-error budget
+        (see Notes); a fit that passes keeps its solve. Not the default: on the 30 LASA
+        shapes it passes the turn check but raises the mean ė past the 5 % accuracy budget
+        and slows the demo starts of CShape to 3.7 T (``benchmarks/README.md``, "Field
+        smoothness").
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
         (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
@@ -254,9 +264,10 @@ class SEDS(LinearMixtureDS):
     unchanged and the certificate covers the blend (its A_0 is one more system of the QLF
     check).
 
-    *Smoothness* (``temperature="auto"``, MSE). The field's sharp turns sit where the
-    responsibilities switch from one narrow component to the next within a step, a switch
-    over a length of about 4σ²/Δμ (σ the widths across the switch, Δμ the means' spacing).
+    *Smoothness* (``covariance_floor="auto"``, ``temperature="auto"``, MSE). The field's
+    sharp turns sit where the responsibilities switch from one narrow component to the next
+    within a step, a switch over a length of about 4σ²/Δμ (σ the widths across the switch,
+    Δμ the means' spacing).
     When the fit fails the turn check, the solve is continued from it with Σ_x ⪰ (c·h)² I, h
     the check's step (1 mm; :func:`~stableds.ds.base.turn_step`), for the (c, held) of
     ``SMOOTH_FLOORS`` in turn: c = 1 and 2 with every parameter free, then c = 2, 3, 4 with
@@ -294,8 +305,8 @@ class SEDS(LinearMixtureDS):
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 temperature: float | str = "auto", off_data: str = "contract",
-                 random_state: int | None = 0) -> None:
+                 temperature: float | str = "auto", covariance_floor: str = "none",
+                 off_data: str = "contract", random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
         self.objective = objective
@@ -308,6 +319,7 @@ class SEDS(LinearMixtureDS):
         self.n_init = n_init
         self.far_field = far_field
         self.temperature = temperature
+        self.covariance_floor = covariance_floor
         self.off_data = off_data
         self.random_state = random_state
 
@@ -337,6 +349,7 @@ class SEDS(LinearMixtureDS):
         if not isinstance(self.far_field, (bool, np.bool_)):
             raise TypeError(f"far_field must be True or False; got {self.far_field!r}.")
         check_option(self.off_data, "off_data", OFF_DATA_MODES)
+        check_option(self.covariance_floor, "covariance_floor", COVARIANCE_FLOORS)
         if isinstance(self.margin, str):
             check_option(self.margin, "margin", ("auto",))
         else:
@@ -381,7 +394,7 @@ class SEDS(LinearMixtureDS):
                     tau)
         if objective == "mse":
             far = solve_far
-            if self.temperature == "auto":
+            if self.temperature == "auto" and self.covariance_floor == "auto":
                 result, n_iter = self._smoothed(result, far, E, V, margins, reg, max_iter, tol,
                                                 n_iter, X, X_dot, attractor, sx, sv, demos)
         if objective == "likelihood" and far is not None:
