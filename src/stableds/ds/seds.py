@@ -30,6 +30,7 @@ from ..optim.seds import (
     component_margins,
     drop_unused_components,
     feasible_initial_guess,
+    floored_initial_guess,
     joint_gaussians,
     seds_bic,
     solve_seds,
@@ -46,7 +47,9 @@ from .base import (
     mixture_velocity,
     off_data_field,
     scheduling_temperature,
+    smoothest_field,
     state_array,
+    turn_step,
 )
 
 #: ``margin="auto"``: set-wide margin ε = AUTO_MARGIN[objective] · (RMS velocity / RMS
@@ -95,6 +98,17 @@ SEDS_INWARD_RATE_PER_DURATION = {"mse": 0.6, "likelihood": 0.3}
 #: away, ``benchmarks/README.md``, "Time to target (issue 14)"). MSE does not need it: its
 #: field turns sideways there.
 SEDS_OUTWARD_RATE_PER_DURATION = {"mse": 0.05, "likelihood": 0.9}
+#: ``covariance_floor="auto"`` with ``temperature="auto"`` (MSE): when the fitted field
+#: fails the turn check, the solve is
+#: continued from it with every Σ_x floored at (c·h)² I, h the check's step
+#: (:func:`~stableds.ds.base.turn_step`, 1 mm), for each (c, held parameters) of this ladder
+#: in turn, first with every parameter free, then with the means and priors held at the
+#: fit's (which keeps the optimizer from moving the components apart to sharpen the switches
+#: again); the first that passes within the error budget is kept (see the class docstring).
+SMOOTH_FLOORS = ((1.0, ()), (2.0, ()), (2.0, ("weights", "means")),
+                 (3.0, ("weights", "means")), (4.0, ("weights", "means")))
+#: Settings of ``covariance_floor``.
+COVARIANCE_FLOORS = ("none", "auto")
 #: Settings accepted as ``n_components`` besides an int.
 K_RULES = ("max", "bic")
 #: BIC sweep over K stops after the criterion rose this many times in a row.
@@ -156,10 +170,20 @@ class SEDS(LinearMixtureDS):
         does not see them). ``"auto"``: applied after the solve, the smallest τ that passes
         the turn check within the 5 % training-error budget
         (:func:`~stableds.ds.base.scheduling_temperature`); the solve fits the components to
-        the untempered posterior, so the budget mostly keeps τ = 1. (Re-solving at the τ
-        tried does not smooth the field: tempering equals the plain posterior of
-        (π'_k, τΣ_k), so the fit narrows Σ_k by about 1/τ and the switches come back;
-        ``benchmarks/README.md``, "SEDS: why the defaults".)
+        the untempered posterior, so the budget mostly keeps τ = 1 (``covariance_floor``
+        smooths inside the solve). (Re-solving at a τ does not smooth the
+        field: tempering equals the plain posterior of (π'_k, τΣ_k), so the fit narrows Σ_k
+        by about 1/τ and the switches come back; ``benchmarks/README.md``, "SEDS: why the
+        defaults".)
+    covariance_floor : {"none", "auto"}, default "none"
+        ``"auto"`` (MSE, with ``temperature="auto"``): a fit whose field fails the turn
+        check (no 1 mm step along a demonstration may turn it by more than 20°,
+        :func:`~stableds.ds.base.smoothest_field`) is solved again under a floor on every
+        Σ_x, the first of ``SMOOTH_FLOORS`` that passes within the 5 % training-error budget
+        (see Notes); a fit that passes keeps its solve. Not the default: on the 30 LASA
+        shapes it passes the turn check but raises the mean ė past the 5 % accuracy budget
+        and slows the demo starts of CShape to 3.7 T (``benchmarks/README.md``, "Field
+        smoothness").
     off_data : {"contract", "mixture"}, default "contract"
         Off the demonstrations, blend the field into ẋ = −ρ(x − x*)
         (:class:`~stableds.ds.base.OffDataField`, shared with LPV-DS), or keep the mixture's
@@ -255,6 +279,19 @@ class SEDS(LinearMixtureDS):
     unchanged and the certificate covers the blend (its A_0 is one more system of the QLF
     check).
 
+    *Smoothness* (``covariance_floor="auto"``, ``temperature="auto"``, MSE). The field's
+    sharp turns sit where the responsibilities switch from one narrow component to the next
+    within a step, a switch over a length of about 4σ²/Δμ (σ the widths across the switch,
+    Δμ the means' spacing).
+    When the fit fails the turn check, the solve is continued from it with Σ_x ⪰ (c·h)² I, h
+    the check's step (1 mm; :func:`~stableds.ds.base.turn_step`), for the (c, held) of
+    ``SMOOTH_FLOORS`` in turn: c = 1 and 2 with every parameter free, then c = 2, 3, 4 with
+    the means and priors held at the fit's, since a free solve moves the means apart to make
+    the switch sharp again (:func:`~stableds.optim.seds.floored_initial_guess`,
+    ``solve_seds(cov_floor=, fixed=)``). The first within the error budget that passes is
+    kept; where none passes, the one with the fewest failing steps. The certificate does
+    not depend on Σ_x, so every floor keeps it.
+
     The measurements behind these rules and the variants that were tried and rejected are in
     ``benchmarks/README.md`` ("SEDS on the 26 single-pattern LASA shapes", "SEDS: why the
     defaults").
@@ -283,8 +320,8 @@ class SEDS(LinearMixtureDS):
                  objective: str = "mse", margin: float | str = "auto", max_iter: int = 2000,
                  tol: float = 5e-4, select_iter: int = 100, select_points: int = 1000,
                  reg_covar: float = 1e-4, n_init: int = 1, far_field: bool = True,
-                 temperature: float | str = "auto", off_data: str = "contract",
-                 random_state: int | None = 0) -> None:
+                 temperature: float | str = "auto", covariance_floor: str = "none",
+                 off_data: str = "contract", random_state: int | None = 0) -> None:
         self.n_components = n_components
         self.k_range = k_range
         self.objective = objective
@@ -297,6 +334,7 @@ class SEDS(LinearMixtureDS):
         self.n_init = n_init
         self.far_field = far_field
         self.temperature = temperature
+        self.covariance_floor = covariance_floor
         self.off_data = off_data
         self.random_state = random_state
 
@@ -326,6 +364,7 @@ class SEDS(LinearMixtureDS):
         if not isinstance(self.far_field, (bool, np.bool_)):
             raise TypeError(f"far_field must be True or False; got {self.far_field!r}.")
         check_option(self.off_data, "off_data", OFF_DATA_MODES)
+        check_option(self.covariance_floor, "covariance_floor", COVARIANCE_FLOORS)
         if isinstance(self.margin, str):
             check_option(self.margin, "margin", ("auto",))
         else:
@@ -374,6 +413,9 @@ class SEDS(LinearMixtureDS):
                     tau)
         if objective == "mse":
             far = solve_far
+            if self.temperature == "auto" and self.covariance_floor == "auto":
+                result, n_iter = self._smoothed(result, far, E, V, margins, reg, max_iter, tol,
+                                                n_iter, X, X_dot, attractor, sx, sv, demos)
         if objective == "likelihood" and far is not None:
             # Appended after the solve: the learned priors make room for it (Σ π = 1).
             p = result.params
@@ -392,6 +434,38 @@ class SEDS(LinearMixtureDS):
         if not cert.holds:
             raise SolverError(f"SEDS produced a model that fails its certificate: {cert.message}",
                               status="certificate_failed", solver="L-BFGS-B")
+
+    def _smoothed(self, result: SedsResult, far: FarField | None, E: np.ndarray,
+                  V: np.ndarray, margins: np.ndarray | float, reg: float, max_iter: int,
+                  tol: float, n_iter: int, X: np.ndarray, X_dot: np.ndarray,
+                  attractor: np.ndarray, sx: float, sv: float,
+                  demos: Demonstrations | None) -> tuple[SedsResult, int]:
+        """The fit, or its continuation under the first covariance floor of ``SMOOTH_FLOORS``
+        whose field passes the turn check within the error budget
+        (:func:`~stableds.ds.base.smoothest_field`; a fit that passes is returned unchanged
+        and nothing is solved again). Returns the result and the iterations so far."""
+        iters = [n_iter]
+
+        def candidates():
+            yield result, mixture_cache(*_mixture(result, far, attractor, sx, sv))
+            step = turn_step([np.asarray(p, dtype=float) for p in demos.positions],
+                             demos.length_unit) / sx
+            K, d = result.params.means.shape
+            for c, held in SMOOTH_FLOORS:
+                floor = (c * step) ** 2
+                init = floored_initial_guess(result.params, floor, margins, reg,
+                                             self._size_scale())
+                current = solve_seds(E, V, init, objective="mse", margin=margins, reg=reg,
+                                     max_iter=max_iter, tol=tol, far=far,
+                                     size_scale=self._size_scale(),
+                                     cov_floor=np.broadcast_to(floor * np.eye(d), (K, d, d)),
+                                     fixed=held, stage=f"SEDS smoothing, floor {c:g} steps")
+                iters[0] += current.n_iter
+                yield current, mixture_cache(*_mixture(current, far, attractor, sx, sv))
+        if demos is None:
+            return result, n_iter
+        return smoothest_field(candidates(), X, X_dot, attractor, demos,
+                               default=result), iters[0]
 
     def _drop_and_resolve(self, result: SedsResult, E: np.ndarray, V: np.ndarray,
                           far: FarField | None, margins: np.ndarray | float, objective: str,
@@ -492,10 +566,7 @@ class SEDS(LinearMixtureDS):
                n_iter: int, demos: Demonstrations | None = None) -> None:
         p: SedsParams = with_far_field(result.params, far)
         d = attractor.shape[0]
-        A = (sv / sx) * p.A
-        b = -A @ attractor
-        mu_x = attractor + sx * p.means
-        cov_x = sx ** 2 * p.cov_x
+        _, mu_x, cov_x, A, b = _mixture(result, far, attractor, sx, sv)
         jm, jc = joint_gaussians(p)
         scale = np.concatenate([np.full(d, sx), np.full(d, sv)])
         self.joint_means_ = jm * scale
@@ -587,6 +658,15 @@ class SEDS(LinearMixtureDS):
                             f"{Va.shape}.")
         return gmm_log_likelihood(np.hstack([Xa, Va]), self.weights_, self.joint_means_,
                                   self.joint_covariances_)
+
+
+def _mixture(result: SedsResult, far: FarField | None, attractor: np.ndarray, sx: float,
+             sv: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The scheduling mixture and systems of a solve in data units (the far field last):
+    weights (K',), means (K', d), covariances (K', d, d), A (K', d, d), b (K', d)."""
+    p = with_far_field(result.params, far)
+    A = (sv / sx) * p.A
+    return p.weights, attractor + sx * p.means, sx ** 2 * p.cov_x, A, -A @ attractor
 
 
 def _thinning_step(n: int, d: int, k_max: int, select_points: int) -> int:
