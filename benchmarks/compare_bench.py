@@ -3,7 +3,8 @@
 Run: python benchmarks/compare_bench.py RUN/results.json benchmarks/lasa/results.json
      [--single-pattern]
 
-Prints, per method, the mean RMSE and ė, the median DTW distance, the smallest grid
+Prints, per file and method (a method both files hold gets two rows, "run" and
+"published"), the mean RMSE and ė, the median DTW distance, the smallest grid
 convergence fraction and the median fit time over the shapes both files hold
 (``--single-pattern``: the 26 shapes without ``Multi_Models``).
 """
@@ -23,27 +24,28 @@ def main() -> None:
     p.add_argument("--single-pattern", action="store_true")
     args = p.parse_args()
     records = []
-    for path in (args.run, args.published):
+    for label, path in (("run", args.run), ("published", args.published)):
         with open(path) as fh:
-            records += [r for r in json.load(fh)["records"] if r["ok"]]
-    shapes = set.intersection(*({r["dataset"] for r in records if r["method"] == m}
-                                for m in {r["method"] for r in records}))
+            records += [dict(r, source=label) for r in json.load(fh)["records"] if r["ok"]]
+    keys = list(dict.fromkeys((r["source"], r["method"]) for r in records))
+    shapes = set.intersection(*({r["dataset"] for r in records
+                                 if (r["source"], r["method"]) == key} for key in keys))
     if args.single_pattern:
         shapes = {s for s in shapes if "Multi_Models" not in s}
     print(f"{len(shapes)} shapes")
-    print(f"{'method':18s} {'rmse':>7} {'edot':>8} {'dtwd med':>9} {'grid min':>8} "
-          f"{'grid3T min':>10} {'fit med':>7}")
-    for m in dict.fromkeys(r["method"] for r in records):
-        rs = [r["metrics"] for r in records if r["method"] == m and r["dataset"] in shapes]
+    print(f"{'source':9s} {'method':18s} {'rmse':>7} {'edot':>8} {'dtwd med':>9} "
+          f"{'grid min':>8} {'grid3T min':>10} {'fit med':>7}")
+    for source, m in keys:
+        rs = [r["metrics"] for r in records
+              if (r["source"], r["method"]) == (source, m) and r["dataset"] in shapes]
 
         def col(key: str, rows: list = rs) -> np.ndarray:
             return np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
 
         grid = np.min(col("grid_eventual_converged_fraction"))
-        print(f"{m:18s} {np.mean(col('rmse')):7.3f} {np.mean(col('edot')):8.4f} "
+        print(f"{source:9s} {m:18s} {np.mean(col('rmse')):7.3f} {np.mean(col('edot')):8.4f} "
               f"{np.median(col('dtwd')):9.1f} {grid:8.3f} "
               f"{np.min(col('grid_converged_fraction')):10.3f} {np.median(col('fit_time')):7.2f}")
-
 
 if __name__ == "__main__":
     main()
