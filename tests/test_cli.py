@@ -337,8 +337,8 @@ def test_set_changes_any_estimator_setting_and_names_the_valid_ones(tmp_path, ca
     # the library's advice names the flag too
     assert "increase max_iter (--set max_iter=N)" in err
     expect_error(capsys, "--set nope=3: SEDS has no setting 'nope'; valid settings are "
-                 "far_field, k_range, margin, max_iter,", "fit", "builtin:sshape2d", "--set",
-                 "nope=3", "-o", str(tmp_path / "x.json"))
+                 "covariance_floor, far_field, k_range, margin, max_iter,", "fit",
+                 "builtin:sshape2d", "--set", "nope=3", "-o", str(tmp_path / "x.json"))
     expect_error(capsys, "LPVDS has no setting 'max_iter'", "fit", "builtin:sshape2d",
                  "--method", "lpvds-qlf", "--set", "max_iter=3", "-o", str(tmp_path / "x.json"))
     expect_error(capsys, "--set must look like NAME=VALUE", "fit", "builtin:sshape2d", "--set",

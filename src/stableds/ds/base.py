@@ -969,7 +969,8 @@ def support_widths(points: np.ndarray, attractor: np.ndarray, scale: float, *,
     """h(p) = ``width`` · max(‖p − x*‖, ``OFF_DATA_CORE`` · scale), shape (M,).
 
     ``width=None`` reads the module's ``OFF_DATA_WIDTH`` at call time (not at import), so
-    that a study that sets it (``benchmarks/bench_pose.py --tube-widths``) reaches every fit.
+    that a study that sets it (the tube-width table of ``benchmarks/bench_pose.py``)
+    reaches every fit.
     """
     width = OFF_DATA_WIDTH if width is None else width
     r = np.linalg.norm(points - attractor, axis=1)
