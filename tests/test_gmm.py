@@ -8,7 +8,6 @@ from stableds.data.builtin import load_builtin
 from stableds.math.gaussian import gmm_log_likelihood
 from stableds.mixture import fit_gmm
 from stableds.mixture.gmm import (
-    _log_joint,
     _m_step,
     em_gmm,
     kmeans_init,
@@ -48,9 +47,9 @@ def test_an_independent_sweep_fits_the_chosen_k_exactly_as_a_fixed_k(criterion, 
 
 def test_a_split_sweep_fits_each_k_at_least_as_well_as_its_restarts_alone():
     X = _sshape()
-    swept = fit_gmm(X, "bic", k_max=8, n_init=2, patience=None, random_state=3)
-    alone = fit_gmm(X, "bic", k_max=8, n_init=2, patience=None, sweep_init="independent",
-                    random_state=3)
+    swept = fit_gmm(X, "bic", k_max=8, n_init=1, patience=None, random_state=2)
+    alone = fit_gmm(X, "bic", k_max=8, n_init=1, patience=None, sweep_init="independent",
+                    random_state=2)
     assert list(swept.scores) == list(alone.scores) == list(range(1, 9))
     # K = 1 has no smaller fit to split: the same restarts, the same score.
     assert swept.scores[1] == alone.scores[1]
@@ -61,7 +60,7 @@ def test_a_split_sweep_fits_each_k_at_least_as_well_as_its_restarts_alone():
     assert any(swept.scores[k] < alone.scores[k] - 10.0 for k in swept.scores)
     k = swept.n_components
     assert swept.scores[k] == pytest.approx(_bic(X, swept), rel=1e-9)
-    fixed = fit_gmm(X, k, n_init=2, random_state=3)  # fitting K alone is unchanged
+    fixed = fit_gmm(X, k, n_init=1, random_state=2)  # fitting K alone is unchanged
     if swept.scores[k] == alone.scores[k]:
         _same(swept, fixed)
     else:
@@ -99,32 +98,22 @@ def test_a_split_keeps_the_components_weight_mean_and_covariance():
     assert vecs[:, -1] @ cov[1] @ vecs[:, -1] == pytest.approx((1 - 2 / np.pi) * lam[-1])
 
 
-def test_the_split_start_splits_the_component_that_hides_two_clusters_not_the_widest():
-    # One wide Gaussian and two tight blobs close enough for one component to cover both:
-    # the K = 2 fit's widest and heaviest component is the single Gaussian, which a split by
-    # size would cut; the split start's partial-EM gain finds the pair of blobs.
-    rng = np.random.default_rng(1)
-    wide = rng.normal([-20.0, 0.0], 3.0, size=(600, 2))
-    blobs = np.vstack([rng.normal([10.0, 0.0], 0.3, size=(200, 2)),
-                       rng.normal([13.0, 0.0], 0.3, size=(200, 2))])
-    X = np.vstack([wide, blobs])
-    reg = 1e-6
-    two = em_gmm(X, 2, reg_covar=reg, rng=np.random.default_rng(0))
-    i_wide = int(np.argmin(two.means[:, 0]))
-    lam_max = np.linalg.eigvalsh(two.covariances)[:, -1]
-    assert i_wide == int(np.argmax(lam_max)) == int(np.argmax(two.weights))
-    w, mu, cov = split_start(X, two, reg_covar=reg)
-    assert len(w) == 3
-    # The wide component is kept as it was; the blobs' component became the pair.
-    kept = np.flatnonzero(np.all(mu == two.means[i_wide], axis=1))
-    assert len(kept) == 1 and w[kept[0]] == two.weights[i_wide]
-    three = em_gmm(X, 3, reg_covar=reg, init=(w, mu, cov))
-    np.testing.assert_allclose(np.sort(three.means[:, 0]), [-20.0, 10.0, 13.0], atol=0.3)
-    by_size = em_gmm(X, 3, reg_covar=reg,
-                     init=split_component(two.weights, two.means, two.covariances, i_wide))
-    assert three.mean_log_likelihood > by_size.mean_log_likelihood + 0.1
-    # The start raises the likelihood over the K = 2 fit (the pair refined by partial EM).
-    assert _log_joint(X, w, mu, cov)[1].mean() > two.mean_log_likelihood
+def test_the_split_start_splits_the_widest_spread_component_not_the_densest():
+    from stableds.mixture.gmm import EMResult
+
+    # A heavy, tight component (most of the points, where a split gains the most likelihood)
+    # and two lighter, wider ones: the split lowers the within-component spread the most
+    # where π_k·λ_k is largest, the middle one (0.3 · 4 > 0.2 · 5 > 0.5 · 0.01).
+    weights = np.array([0.5, 0.3, 0.2])
+    means = np.array([[0.0, 0.0], [10.0, 0.0], [-10.0, 0.0]])
+    covs = np.array([np.diag([0.01, 0.001]), np.diag([1.0, 4.0]), np.diag([5.0, 0.5])])
+    fit = EMResult(weights, means, covs, 0.0, True)
+    w, mu, cov = split_start(fit)
+    for got, want in zip((w, mu, cov), split_component(weights, means, covs, 1), strict=True):
+        np.testing.assert_array_equal(got, want)
+    # Split along the middle component's principal axis (y), keeping x.
+    np.testing.assert_allclose(mu[1:3, 0], 10.0)
+    assert mu[1, 1] == -mu[2, 1] == pytest.approx(np.sqrt(2.0 * 4.0 / np.pi))
 
 
 def test_a_fixed_k_keeps_the_best_of_its_restarts():

@@ -70,9 +70,9 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
 
     In a sweep, every K runs the same restarts; with ``sweep_init="split"`` (the default) each
     K after the first also runs EM from the previous K's kept fit with one component split in
-    two (:func:`split_start`: the nested initialisation of split-and-merge EM, Ueda, Nakano,
-    Ghahramani & Hinton 2000, "SMEM algorithm for mixture models", Neural Computation), and
-    keeps the best of those ``n_init + 1`` runs. Why: restarts from k-means land in local
+    two along its principal axis (:func:`split_start`; the split of Ueda, Nakano, Ghahramani &
+    Hinton 2000, "SMEM algorithm for mixture models", Neural Computation, as a nested start),
+    and keeps the likeliest of those ``n_init + 1`` runs. Why: restarts from k-means land in local
     optima that differ from seed to seed by more than BIC separates neighbouring K, so a K
     scored by its restarts alone made the criterion's curve, and the K it picked, depend on the
     seed (benchmarks/k_spread.py). A split of the previous K's fit starts next to a good
@@ -172,7 +172,7 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
                 best = run
         if smaller is not None and sweep_init == "split":
             run = em_gmm(X, k, reg_covar=reg, max_iter=max_iter, tol=tol,
-                         init=split_start(X, smaller, reg_covar=reg))
+                         init=split_start(smaller))
             if run.mean_log_likelihood > best.mean_log_likelihood:
                 best = run
         return best
@@ -312,68 +312,36 @@ def split_component(weights: np.ndarray, means: np.ndarray, covariances: np.ndar
     half = covariances[j] - np.outer(axis, axis)
     pair = (np.full(2, weights[j] / 2.0), np.stack([means[j] + axis, means[j] - axis]),
             np.stack([half, half]))
-    return _with_pair((weights, means, covariances), j, pair)
+    return tuple(np.concatenate([a[:j], b, a[j + 1:]])
+                 for a, b in zip((weights, means, covariances), pair, strict=True))
 
 
-def _with_pair(params: tuple[np.ndarray, ...], j: int, pair: tuple[np.ndarray, ...]
-               ) -> tuple[np.ndarray, ...]:
-    """Mixture parameters with component ``j`` replaced by the two components of ``pair``."""
-    return tuple(np.concatenate([a[:j], b, a[j + 1:]]) for a, b in zip(params, pair, strict=True))
+def split_start(fit: EMResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The K + 1 start of a sweep's split run: ``fit`` with its widest-spread component split.
 
-
-def split_start(X: np.ndarray, fit: EMResult, *, reg_covar: float, n_iter: int = 5,
-                min_responsibility: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The K + 1 start of a sweep's split run: ``fit`` with its most rewarding split made.
-
-    Every component j is split (:func:`split_component`) and the pair refined by ``n_iter``
-    steps of partial EM: EM on the pair alone, the other components and the pair's total
-    weight held fixed, over the points whose responsibility for j is at least
-    ``min_responsibility`` (the others' densities hardly change). The split whose refined pair
-    raises the log-likelihood of those points most is returned, to start a full EM. Every
-    component is tried, rather than the widest or heaviest one alone, because the split that
-    helps the likelihood most need not be the largest component; partial EM with the others
-    fixed (Ueda et al. 2000, "SMEM algorithm for mixture models") makes each try a few
-    two-component steps over that component's points instead of a full K-component EM.
+    The component split (:func:`split_component`) is the one of largest π_k·λ_k (λ_k the
+    largest eigenvalue of Σ_k): cutting a component into the halves along its principal axis
+    removes (2/π)·π_k·λ_k from the mixture's mean within-component squared distance, so this
+    is the split that lowers the k-means objective most, as bisecting k-means splits the
+    cluster of largest spread (Steinbach, Karypis & Kumar 2000, "A comparison of document
+    clustering techniques"); the restarts are seeded by the same objective (:func:`kmeans_init`).
+    The split that raises the likelihood most (Ueda et al. 2000, "SMEM algorithm for mixture
+    models") is not used: on trajectories that converge to a target the data are densest at
+    the target, the likelihood gains most there, and a sweep that splits there spends its
+    components on the target while one wide component covers the motion, a more likely
+    mixture that schedules a linear-parameter-varying system poorly (benchmarks/README.md).
 
     Parameters
     ----------
-    X : ndarray (N, D)
     fit : EMResult
         The K-component fit to grow.
-    reg_covar : float
-        Absolute regularization added to every covariance diagonal.
-    n_iter : int
-        Partial EM steps per candidate split.
-    min_responsibility : float
-        Points below this responsibility for the split component are left out of its steps.
 
     Returns
     -------
     weights (K + 1,), means (K + 1, D), covariances (K + 1, D, D)
     """
-    params = (fit.weights, fit.means, fit.covariances)
-    log_joint, lse = _log_joint(X, *params)
-    log_resp = log_joint - lse[:, None]
-    best_gain, best = -np.inf, None
-    for j in range(fit.n_components):
-        near = log_resp[:, j] >= min(np.log(min_responsibility), log_resp[:, j].max())
-        Xj, lse_j = X[near], lse[near]
-        # log Σ_{k≠j} π_k N(x | μ_k, Σ_k): what the other components give these points.
-        log_rest = lse_j + np.log(np.maximum(-np.expm1(log_resp[near, j]), np.finfo(float).tiny))
-        w, mu, cov = (a[j:j + 2] for a in split_component(*params, j))
-        for step in range(n_iter + 1):
-            pair = gaussian_log_pdf(Xj, mu, cov) + np.log(w)[None, :]
-            log_p = np.logaddexp(log_rest, np.logaddexp(pair[:, 0], pair[:, 1]))
-            if step == n_iter:
-                break
-            R = np.exp(pair - log_p[:, None])
-            _, mu, cov = _m_step(Xj, R, reg_covar)
-            mass = R.sum(axis=0) + 10.0 * np.finfo(float).eps
-            w = fit.weights[j] * mass / mass.sum()
-        gain = float(np.sum(log_p - lse_j))
-        if gain > best_gain:
-            best_gain, best = gain, _with_pair(params, j, (w, mu, cov))
-    return best
+    spread = fit.weights * np.linalg.eigvalsh(fit.covariances)[:, -1]
+    return split_component(fit.weights, fit.means, fit.covariances, int(np.argmax(spread)))
 
 
 def kmeans_init(X: np.ndarray, k: int, rng: np.random.Generator, n_lloyd: int = 300
