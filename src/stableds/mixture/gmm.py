@@ -75,11 +75,11 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     and keeps the likeliest of those ``n_init + 1`` runs. Why: restarts from k-means land in local
     optima that differ from seed to seed by more than BIC separates neighbouring K, so a K
     scored by its restarts alone made the criterion's curve, and the K it picked, depend on the
-    seed (benchmarks/k_spread.py). A split of the previous K's fit starts next to a good
-    optimum that seed after seed reaches; a good optimum, once found at some K, is carried to
-    the larger K. The contract: a swept K's fit is at least as likely as
-    ``fit_gmm(X, K, n_init=n_init, random_state=random_state)`` and is exactly that fit when
-    none of its split runs beat the restarts; fitting a fixed K is unchanged.
+    seed (benchmarks/k_spread.py). With the split run, a good optimum that one restart found at
+    some K is carried on to the larger K instead of being lost, so the criterion's curve no
+    longer jumps between the seeds' local optima. The contract: a swept K's fit is at least as
+    likely as ``fit_gmm(X, K, n_init=n_init, random_state=random_state)`` and is exactly that
+    fit when its split run does not beat the restarts; fitting a fixed K is unchanged.
     ``sweep_init="independent"`` scores every K by its restarts alone, so that a sweep returns
     exactly the model that fitting its K directly returns.
 
