@@ -294,13 +294,13 @@ def test_bad_input_is_refused_clearly():
         DiffeoDS().fit(demos.X, demos.X_dot, attractor=np.zeros(2))
     with pytest.raises(ValueError, match="n_layers must be an integer >= 1"):
         DiffeoDS(n_layers=0).fit(demos)
-    with pytest.raises(ValueError, match="rate must be one of 'auto'"):
+    with pytest.raises(ValueError, match="rate must be 'auto' or a positive "):
         DiffeoDS(rate="fast").fit(demos)
-    with pytest.raises(ValueError, match="n_layers must be one of 'auto'"):
+    with pytest.raises(ValueError, match="n_layers must be 'auto' or a positive "):
         DiffeoDS(n_layers="many").fit(demos)
-    with pytest.raises(ValueError, match="bandwidth must be one of 'auto'"):
+    with pytest.raises(ValueError, match="bandwidth must be 'auto' or a positive "):
         DiffeoDS(bandwidth="wide").fit(demos)
-    with pytest.raises(ValueError, match="direction_weight must be one of 'auto'"):
+    with pytest.raises(ValueError, match="direction_weight must be 'auto' or a number ≥ 0"):
         DiffeoDS(direction_weight="strong").fit(demos)
     with pytest.raises(ValueError, match="direction_weight"):
         DiffeoDS(direction_weight=-0.1).fit(demos)

@@ -117,3 +117,18 @@ def test_pose_errors_checks_shapes_and_keeps_nan():
     X = np.vstack([target, np.full(7, np.nan)])
     pos, ang = pose_errors(X, target)
     assert pos[0] == 0.0 and np.isnan(pos[1]) and np.isnan(ang[1])
+
+
+def test_every_auto_or_value_setting_refuses_a_misspelt_rule_with_one_message():
+    from stableds import SEDS, DiffeoDS, load_builtin
+    from stableds._validation import is_auto
+
+    assert is_auto("auto", "margin") and not is_auto(0.5, "margin") and not is_auto(None, "gap")
+    with pytest.raises(ValueError, match=r"^margin must be 'auto' or a positive number; "
+                                         r"got 'big'\.$"):
+        is_auto("big", "margin")
+    demos = load_builtin("sshape2d")
+    for model, name in ((SEDS(margin="Auto"), "margin"), (LPVDS(margin="fast"), "margin"),
+                        (DiffeoDS(rate="quick"), "rate")):
+        with pytest.raises(ValueError, match=rf"^{name} must be 'auto' or a positive number"):
+            model.fit(demos)

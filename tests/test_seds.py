@@ -694,7 +694,7 @@ def test_error_when_k_exceeds_data(demos2d):
 @pytest.mark.parametrize("kwargs, exc, match", [
     ({"objective": "elbo"}, ValueError, r"objective must be one of 'mse', 'likelihood'"),
     ({"margin": -1.0}, ValueError, r"margin must be a finite number > 0"),
-    ({"margin": "big"}, ValueError, r"margin must be one of 'auto'"),
+    ({"margin": "big"}, ValueError, r"margin must be 'auto' or a positive number"),
     ({"n_components": "aic"}, ValueError, r"n_components must be one of 'max', 'bic'"),
     ({"k_range": (3, 2)}, ValueError, r"k_range must satisfy k_min <= k_max"),
     ({"max_iter": 0}, ValueError, r"max_iter must be an integer >= 1"),

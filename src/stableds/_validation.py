@@ -93,6 +93,39 @@ def check_option(value: Any, name: str, options: tuple[str, ...]) -> str:
     return value
 
 
+def is_auto(value: Any, name: str, *, otherwise: str = "a positive number") -> bool:
+    """Whether a setting that takes ``"auto"`` or a value is ``"auto"``.
+
+    Every such setting (``margin``, ``rate``, ``n_layers``, ``bandwidth``, ``gap`` ...) is
+    read with this one check, so that a misspelt rule gets the same message everywhere; the
+    caller validates a value that is not a string itself.
+
+    Parameters
+    ----------
+    value : Any
+        The setting as given.
+    name : str
+        Its name, for the message.
+    otherwise : str, default "a positive number"
+        What the setting takes besides ``"auto"``, for the message.
+
+    Returns
+    -------
+    bool
+        True for ``"auto"``, False for anything that is not a string.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is any other string.
+    """
+    if not isinstance(value, str):
+        return False
+    if value == "auto":
+        return True
+    raise ValueError(f"{name} must be 'auto' or {otherwise}; got {value!r}.")
+
+
 def check_random_state(seed: Any) -> np.random.Generator:
     """Turn ``None``, an int or a Generator into a :class:`numpy.random.Generator`."""
     if isinstance(seed, np.random.Generator):

@@ -136,7 +136,7 @@ import numpy as np
 from scipy.io import loadmat
 from scipy.io.matlab import MatReadError, mat_struct
 
-from .._validation import check_option
+from .._validation import check_option, is_auto
 from ..demos import MIN_SAMPLES, VELOCITY_METHODS, Demonstrations, check_length_unit
 from ..exceptions import DataError
 from ..io import (
@@ -1185,10 +1185,9 @@ def _read_bags(source: Any, name: str | None, topic: str | None,
 
 def _bag_pieces(raw: RawData, gap: float | str | None) -> list[np.ndarray]:
     """Row indices of each demonstration: one per bag, split at pauses longer than ``gap``."""
-    if isinstance(gap, str):
-        check_option(gap, "gap", ("auto",))
-    elif gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float))
-                              or not np.isfinite(gap) or gap <= 0):
+    if (not is_auto(gap, "gap", otherwise="a positive number of seconds or None")
+            and gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float))
+                                     or not np.isfinite(gap) or gap <= 0)):
         raise ValueError(f"gap must be 'auto', a positive number of seconds or None; got "
                          f"{gap!r}.")
     bag, t = raw.fields["bag"], raw.fields["t"]

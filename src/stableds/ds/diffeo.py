@@ -32,6 +32,7 @@ from .._validation import (
     check_positive_float,
     check_positive_int,
     check_random_state,
+    is_auto,
 )
 from ..demos import Demonstrations
 from ..exceptions import ModelFileError
@@ -118,14 +119,6 @@ LAYERS_PER_COORDINATE = 6
 #: ``bandwidth="auto"``: the features' length scale in 2-D, in units of ℓ; in d-D it is
 #: BANDWIDTH_2D · √(2/d), the same relative to one coordinate's RMS spread ℓ/√d.
 BANDWIDTH_2D = 0.7
-
-
-def _is_auto(value: Any, name: str) -> bool:
-    """True for the string "auto"; any other string is refused naming the setting."""
-    if isinstance(value, str):
-        check_option(value, name, ("auto",))
-        return True
-    return False
 
 
 def _check_radii(value: Any) -> tuple[float, ...]:
@@ -284,23 +277,25 @@ class DiffeoDS(DynamicalSystem):
     def _fit(self, X: np.ndarray, X_dot: np.ndarray, attractor: np.ndarray,
              demos: Demonstrations | None) -> None:
         d = X.shape[1]
-        n_layers = (LAYERS_PER_COORDINATE * d if _is_auto(self.n_layers, "n_layers")
+        n_layers = (LAYERS_PER_COORDINATE * d
+                    if is_auto(self.n_layers, "n_layers", otherwise="a positive int")
                     else check_positive_int(self.n_layers, "n_layers"))
         n_features = check_positive_int(self.n_features, "n_features")
         n_path = check_positive_int(self.n_path_points, "n_path_points", minimum=2)
         check_option(self.paths, "paths", ("auto", "mean", "each"))
         max_iter = check_positive_int(self.max_iter, "max_iter")
-        bandwidth = (BANDWIDTH_2D * np.sqrt(2.0 / d) if _is_auto(self.bandwidth, "bandwidth")
+        bandwidth = (BANDWIDTH_2D * np.sqrt(2.0 / d) if is_auto(self.bandwidth, "bandwidth")
                      else check_positive_float(self.bandwidth, "bandwidth"))
         ridge = check_positive_float(self.ridge, "ridge", allow_zero=True)
-        auto_direction = _is_auto(self.direction_weight, "direction_weight")
+        auto_direction = is_auto(self.direction_weight, "direction_weight",
+                                 otherwise="a number ≥ 0")
         if not auto_direction:
             check_positive_float(self.direction_weight, "direction_weight", allow_zero=True)
         speed_model = check_option(self.speed_model, "speed_model", ("distance", "ratio"))
         radii = _check_radii(self.speed_radius)
         speed_ridge = check_positive_float(self.speed_ridge, "speed_ridge", allow_zero=True)
         off_mode = check_option(self.off_data, "off_data", OFF_DATA_MODES)
-        if not _is_auto(self.rate, "rate"):
+        if not is_auto(self.rate, "rate"):
             check_positive_float(self.rate, "rate")
         rng = check_random_state(self.random_state)
         check_convergent_data(X, X_dot, attractor, demos)

@@ -22,6 +22,7 @@ from .._validation import (
     check_option,
     check_positive_float,
     check_positive_int,
+    is_auto,
 )
 from ..demos import Demonstrations
 from ..exceptions import CostError, DataError, ModelFileError
@@ -189,9 +190,7 @@ class LPVDS(LinearMixtureDS):
              demos: Demonstrations | None) -> None:
         check_option(self.constraint, "constraint", LPV_CONSTRAINTS)
         check_option(self.off_data, "off_data", OFF_DATA_MODES)
-        if isinstance(self.margin, str):
-            check_option(self.margin, "margin", ("auto",))
-        else:
+        if not is_auto(self.margin, "margin"):
             check_positive_float(self.margin, "margin")
         if self.gain_bound is not None:
             check_positive_float(self.gain_bound, "gain_bound")

@@ -16,6 +16,7 @@ from .._validation import (
     check_option,
     check_positive_float,
     check_positive_int,
+    is_auto,
 )
 from ..demos import MAX_FIT_SAMPLES, Demonstrations
 from ..exceptions import ConvergenceWarning, DataError, ModelFileError, SolverError
@@ -365,9 +366,7 @@ class SEDS(LinearMixtureDS):
             raise TypeError(f"far_field must be True or False; got {self.far_field!r}.")
         check_option(self.off_data, "off_data", OFF_DATA_MODES)
         check_option(self.covariance_floor, "covariance_floor", COVARIANCE_FLOORS)
-        if isinstance(self.margin, str):
-            check_option(self.margin, "margin", ("auto",))
-        else:
+        if not is_auto(self.margin, "margin"):
             check_positive_float(self.margin, "margin")
         reg = check_positive_float(self.reg_covar, "reg_covar")
         max_iter = check_positive_int(self.max_iter, "max_iter")
