@@ -1,5 +1,4 @@
-"""One EM for a fixed K and for the BIC / AIC sweep (its split starts included); scikit-learn's
-EM as the oracle."""
+"""One EM for a fixed K and for the BIC / AIC sweep; scikit-learn's EM as the oracle."""
 
 import numpy as np
 import pytest
@@ -7,13 +6,7 @@ import pytest
 from stableds.data.builtin import load_builtin
 from stableds.math.gaussian import gmm_log_likelihood
 from stableds.mixture import fit_gmm
-from stableds.mixture.gmm import (
-    _m_step,
-    em_gmm,
-    kmeans_init,
-    split_component,
-    split_start,
-)
+from stableds.mixture.gmm import _m_step, em_gmm, kmeans_init
 
 
 def _sshape(step: int = 4) -> np.ndarray:
@@ -28,92 +21,13 @@ def _same(a, b) -> None:
     np.testing.assert_array_equal(a.labels, b.labels)
 
 
-def _bic(X, p) -> float:
-    n, D = X.shape
-    k = p.n_components
-    ll = float(np.mean(gmm_log_likelihood(X, p.weights, p.means, p.covariances)))
-    return -2.0 * ll * n + (k - 1 + k * D + k * D * (D + 1) // 2) * np.log(n)
-
-
 @pytest.mark.parametrize(("criterion", "n_init"), [("bic", 3), ("aic", 2)])
-def test_an_independent_sweep_fits_the_chosen_k_exactly_as_a_fixed_k(criterion, n_init):
+def test_a_sweep_fits_the_chosen_k_exactly_as_a_fixed_k(criterion, n_init):
     X = _sshape()
-    swept = fit_gmm(X, criterion, k_max=8, n_init=n_init, sweep_init="independent",
-                    random_state=3)
+    swept = fit_gmm(X, criterion, k_max=8, n_init=n_init, random_state=3)
     k = swept.n_components
     assert len(swept.scores) > 1 and k == min(swept.scores, key=swept.scores.get)
     _same(swept, fit_gmm(X, k, n_init=n_init, random_state=3))
-
-
-def test_a_split_sweep_fits_each_k_at_least_as_well_as_its_restarts_alone():
-    X = _sshape()
-    swept = fit_gmm(X, "bic", k_max=8, n_init=1, patience=None, random_state=2)
-    alone = fit_gmm(X, "bic", k_max=8, n_init=1, patience=None, sweep_init="independent",
-                    random_state=2)
-    assert list(swept.scores) == list(alone.scores) == list(range(1, 9))
-    # K = 1 has no smaller fit to split: the same restarts, the same score.
-    assert swept.scores[1] == alone.scores[1]
-    # Every K is the best of its own restarts and its split run, so never worse than the
-    # restarts alone (the independent sweep's score of that K) ...
-    assert all(swept.scores[k] <= alone.scores[k] + 1e-9 for k in swept.scores)
-    # ... and here the split runs win at some K by far more than rounding.
-    assert any(swept.scores[k] < alone.scores[k] - 10.0 for k in swept.scores)
-    k = swept.n_components
-    assert swept.scores[k] == pytest.approx(_bic(X, swept), rel=1e-9)
-    fixed = fit_gmm(X, k, n_init=1, random_state=2)  # fitting K alone is unchanged
-    if swept.scores[k] == alone.scores[k]:
-        _same(swept, fixed)
-    else:
-        assert _bic(X, swept) < _bic(X, fixed)
-    with pytest.raises(ValueError, match="sweep_init must be one of 'split', 'independent'"):
-        fit_gmm(X, "bic", sweep_init="nested")
-
-
-def test_a_split_keeps_the_components_weight_mean_and_covariance():
-    rng = np.random.default_rng(0)
-    K, D = 3, 3
-    weights = np.array([0.2, 0.5, 0.3])
-    means = rng.normal(size=(K, D))
-    B = rng.normal(size=(K, D, D))
-    covs = B @ np.swapaxes(B, 1, 2) + 0.1 * np.eye(D)
-    w, mu, cov = split_component(weights, means, covs, 1)
-    assert w.shape == (4,) and mu.shape == (4, D) and cov.shape == (4, D, D)
-    # The others are untouched, before and after the pair.
-    for a, b in ((w, weights), (mu, means), (cov, covs)):
-        np.testing.assert_array_equal(a[[0, 3]], b[[0, 2]])
-    # The pair's mixture has component 1's weight, mean and covariance.
-    pair_w = w[1:3] / w[1:3].sum()
-    mean = pair_w @ mu[1:3]
-    dev = mu[1:3] - mean
-    second = np.einsum("k,kij->ij", pair_w, cov[1:3] + dev[:, :, None] * dev[:, None, :])
-    assert w[1:3].sum() == pytest.approx(weights[1])
-    np.testing.assert_allclose(mean, means[1], atol=1e-12)
-    np.testing.assert_allclose(second, covs[1], atol=1e-12)
-    # The halves lie apart along the principal axis, each positive definite and narrower there.
-    lam, vecs = np.linalg.eigh(covs[1])
-    offset = mu[1] - mu[2]
-    assert abs(offset @ vecs[:, -1]) == pytest.approx(np.linalg.norm(offset))
-    assert np.linalg.norm(offset) == pytest.approx(2.0 * np.sqrt(2.0 * lam[-1] / np.pi))
-    assert np.all(np.linalg.eigvalsh(cov[1:3]) > 0)
-    assert vecs[:, -1] @ cov[1] @ vecs[:, -1] == pytest.approx((1 - 2 / np.pi) * lam[-1])
-
-
-def test_the_split_start_splits_the_widest_spread_component_not_the_densest():
-    from stableds.mixture.gmm import EMResult
-
-    # A heavy, tight component (most of the points, where a split gains the most likelihood)
-    # and two lighter, wider ones: the split lowers the within-component spread the most
-    # where π_k·λ_k is largest, the middle one (0.3 · 4 > 0.2 · 5 > 0.5 · 0.01).
-    weights = np.array([0.5, 0.3, 0.2])
-    means = np.array([[0.0, 0.0], [10.0, 0.0], [-10.0, 0.0]])
-    covs = np.array([np.diag([0.01, 0.001]), np.diag([1.0, 4.0]), np.diag([5.0, 0.5])])
-    fit = EMResult(weights, means, covs, 0.0, True)
-    w, mu, cov = split_start(fit)
-    for got, want in zip((w, mu, cov), split_component(weights, means, covs, 1), strict=True):
-        np.testing.assert_array_equal(got, want)
-    # Split along the middle component's principal axis (y), keeping x.
-    np.testing.assert_allclose(mu[1:3, 0], 10.0)
-    assert mu[1, 1] == -mu[2, 1] == pytest.approx(np.sqrt(2.0 * 4.0 / np.pi))
 
 
 def test_a_fixed_k_keeps_the_best_of_its_restarts():
@@ -163,10 +77,7 @@ def test_the_sweep_stops_when_the_criterion_has_not_improved_for_patience_k():
     # Criterion per K falls to K = 3, then a local dip at K = 5 that is not a new best.
     target = {1: 50.0, 2: 30.0, 3: 10.0, 4: 25.0, 5: 20.0, 6: 40.0, 7: 5.0, 8: 60.0}
 
-    seen = []
-
-    def screen(k, previous):
-        seen.append(None if previous is None else previous.n_components)
+    def screen(k):
         return EMResult(np.ones(k) / k, np.zeros((k, 1)), np.ones((k, 1, 1)), 0.0, True)
 
     def score(fit):
@@ -175,21 +86,19 @@ def test_the_sweep_stops_when_the_criterion_has_not_improved_for_patience_k():
     best, scores = _sweep(list(target), 3, screen, score)
     # K = 4, 5, 6 do not beat K = 3 (K = 5 is below K = 4 but not below the best): stop at 6.
     assert list(scores) == [1, 2, 3, 4, 5, 6] and best.n_components == 3
-    # Each K's screen gets the previous K's run (the start of its split run).
-    assert seen == [None, 1, 2, 3, 4, 5]
     best, scores = _sweep(list(target), None, screen, score)
     assert best.n_components == 7 and len(scores) == 8
 
 
 def test_a_swept_k_is_scored_by_the_best_of_its_restarts():
     X = _sshape()
-    swept = fit_gmm(X, "bic", k_max=6, n_init=3, sweep_init="independent", random_state=1)
-    split = fit_gmm(X, "bic", k_max=6, n_init=3, random_state=1)
+    swept = fit_gmm(X, "bic", k_max=6, n_init=3, random_state=1)
     for k, score in swept.scores.items():
-        fixed = _bic(X, fit_gmm(X, k, n_init=3, random_state=1))
-        assert score == pytest.approx(fixed, rel=1e-6)
-        if k in split.scores:  # its restarts and its split run: never worse
-            assert split.scores[k] <= fixed * (1 + 1e-9)
+        fixed = fit_gmm(X, k, n_init=3, random_state=1)
+        n, D = X.shape
+        n_params = k - 1 + k * D + k * D * (D + 1) // 2
+        ll = float(np.mean(gmm_log_likelihood(X, fixed.weights, fixed.means, fixed.covariances)))
+        assert score == pytest.approx(-2.0 * ll * n + n_params * np.log(n), rel=1e-6)
 
 
 # ------------------------------------------------- K by the likelihood of held-out demonstrations

@@ -26,9 +26,6 @@ POINT_CRITERIA = ("bic", "aic")
 #: Criteria that need ``groups`` (one label per point: its demonstration).
 GROUPED_CRITERIA = ("heldout",)
 CRITERIA = POINT_CRITERIA + GROUPED_CRITERIA
-#: How a K-sweep starts each K's EM runs: its restarts plus one run from the previous K's fit
-#: with a component split ("split"), or its restarts alone ("independent").
-SWEEP_INITS = ("split", "independent")
 
 
 @dataclass(frozen=True)
@@ -59,29 +56,17 @@ class MixtureParams:
 
 def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: int = 1,
             reg_covar: float = 1e-6, n_init: int = 3, max_iter: int = 300, tol: float = 1e-3,
-            patience: int | None = 3, groups: Any = None, sweep_init: str = "split",
-            random_state: Any = 0) -> MixtureParams:
+            patience: int | None = 3, groups: Any = None, random_state: Any = 0
+            ) -> MixtureParams:
     """Fit a full-covariance GMM by EM, with a fixed K or K chosen by a criterion.
 
     One EM (:func:`em_gmm`: k-means++ seeding and Lloyd steps, then EM in log space through
     Cholesky factors, covariances regularized) serves every case. Restart ``r`` of K starts from
-    a generator seeded by ``(random_state, K, r)`` alone. A fixed K runs restarts
-    ``0 … n_init − 1`` and keeps the one of highest likelihood.
-
-    In a sweep, every K runs the same restarts; with ``sweep_init="split"`` (the default) each
-    K after the first also runs EM from the previous K's kept fit with one component split in
-    two along its principal axis (:func:`split_start`; the split of Ueda, Nakano, Ghahramani &
-    Hinton 2000, "SMEM algorithm for mixture models", Neural Computation, as a nested start),
-    and keeps the likeliest of those ``n_init + 1`` runs. Why: restarts from k-means land in local
-    optima that differ from seed to seed by more than BIC separates neighbouring K, so a K
-    scored by its restarts alone made the criterion's curve, and the K it picked, depend on the
-    seed (benchmarks/k_spread.py). With the split run, a good optimum that one restart found at
-    some K is carried on to the larger K instead of being lost, so the criterion's curve no
-    longer jumps between the seeds' local optima. The contract: a swept K's fit is at least as
-    likely as ``fit_gmm(X, K, n_init=n_init, random_state=random_state)`` and is exactly that
-    fit when its split run does not beat the restarts; fitting a fixed K is unchanged.
-    ``sweep_init="independent"`` scores every K by its restarts alone, so that a sweep returns
-    exactly the model that fitting its K directly returns.
+    a generator seeded by ``(random_state, K, r)`` alone, so a sweep that picks K returns
+    exactly the model that fitting that K directly returns. Every K (fixed, or tried by the
+    sweep) runs restarts ``0 … n_init − 1`` and keeps the one of highest likelihood: scoring
+    a K by one restart made the criterion's curve as noisy as EM's local optima, and K depended
+    on the seed (benchmarks/k_spread.py).
 
     K selection scores K = k_min, k_min + 1, … and stops once ``patience`` consecutive K have
     not improved on the best score (the criterion's own stopping rule), or at ``k_max``, the
@@ -123,8 +108,6 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
         criterion so far; None scores every K up to ``k_max``.
     groups : array-like (N,), optional
         The demonstration of each point (any labels), for ``"heldout"``.
-    sweep_init : {"split", "independent"}
-        Whether a sweep's K also runs EM from the previous K's fit with a component split.
     random_state : None, int or numpy Generator
         Root seed of the restarts (a Generator gives one draw that becomes the root).
 
@@ -140,7 +123,6 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     n_init = check_positive_int(n_init, "n_init")
     if patience is not None:
         patience = check_positive_int(patience, "patience")
-    sweep_init = check_option(sweep_init, "sweep_init", SWEEP_INITS)
     if isinstance(n_components, str):
         criterion = check_option(n_components, "n_components", CRITERIA)
         k_max = check_positive_int(k_max, "k_max")
@@ -162,18 +144,12 @@ def fit_gmm(X: Any, n_components: int | str = "bic", *, k_max: int = 10, k_min: 
     reg = scaled_reg_covar(X, reg_covar)
     root = _seed_root(random_state)
 
-    def best_of_restarts(k: int, smaller: EMResult | None = None) -> EMResult:
-        """The likeliest of K's restarts and, given the previous K's fit, its split run."""
-        runs = (em_gmm(X, k, reg_covar=reg, max_iter=max_iter, tol=tol,
-                       rng=np.random.default_rng([root, k, r])) for r in range(n_init))
+    def best_of_restarts(k: int) -> EMResult:
         best = None
-        for run in runs:
-            if best is None or run.mean_log_likelihood > best.mean_log_likelihood:
-                best = run
-        if smaller is not None and sweep_init == "split":
+        for r in range(n_init):
             run = em_gmm(X, k, reg_covar=reg, max_iter=max_iter, tol=tol,
-                         init=split_start(smaller))
-            if run.mean_log_likelihood > best.mean_log_likelihood:
+                         rng=np.random.default_rng([root, k, r]))
+            if best is None or run.mean_log_likelihood > best.mean_log_likelihood:
                 best = run
         return best
 
@@ -259,19 +235,17 @@ def _seed_root(random_state: Any) -> int:
     return int(np.random.SeedSequence(random_state).entropy)
 
 
-def _sweep(candidates: list[int], patience: int | None,
-           screen: Callable[[int, EMResult | None], EMResult],
+def _sweep(candidates: list[int], patience: int | None, screen: Callable[[int], EMResult],
            score: Callable[[EMResult], float]) -> tuple[EMResult, dict]:
     """Score each K's screening run (smaller is better); return the best run and every score.
 
-    ``screen(k, previous)`` gets the previous candidate's run (None for the first). The sweep
-    stops once ``patience`` consecutive K have not improved on the best score so far (the
-    criterion's own stopping rule), or at the last candidate.
+    The sweep stops once ``patience`` consecutive K have not improved on the best score so
+    far (the criterion's own stopping rule), or at the last candidate.
     """
     best, best_score, scores = None, np.inf, {}
-    stale, fit = 0, None
+    stale = 0
     for k in candidates:
-        fit = screen(k, fit)
+        fit = screen(k)
         scores[k] = value = float(score(fit))
         if value < best_score:
             best, best_score, stale = fit, value, 0
@@ -280,68 +254,6 @@ def _sweep(candidates: list[int], patience: int | None,
         if patience is not None and stale >= patience:
             break
     return best, scores
-
-
-def split_component(weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, j: int
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Replace component ``j`` by the two halves of it cut at its mean across its principal axis.
-
-    Each half gets weight π_j / 2, the mean μ_j ± √(2λ/π)·v and the covariance
-    Σ_j − (2/π)·λ·v vᵀ (λ, v: the largest eigenvalue of Σ_j and its unit eigenvector): the first
-    two moments of a Gaussian's halves. The pair therefore has component ``j``'s weight, mean
-    and covariance, and each half stays positive definite (its variance along v is
-    (1 − 2/π)·λ > 0). Splitting along the principal axis is the split of Ueda et al. (2000),
-    "SMEM algorithm for mixture models", with the random offset replaced by the halves'
-    moments so that the split is deterministic.
-
-    Parameters
-    ----------
-    weights : ndarray (K,)
-    means : ndarray (K, D)
-    covariances : ndarray (K, D, D)
-    j : int
-        The component to split.
-
-    Returns
-    -------
-    weights (K + 1,), means (K + 1, D), covariances (K + 1, D, D)
-        The halves at positions ``j`` and ``j + 1``, the other components unchanged.
-    """
-    lam, vecs = np.linalg.eigh(covariances[j])
-    axis = np.sqrt(2.0 * lam[-1] / np.pi) * vecs[:, -1]
-    half = covariances[j] - np.outer(axis, axis)
-    pair = (np.full(2, weights[j] / 2.0), np.stack([means[j] + axis, means[j] - axis]),
-            np.stack([half, half]))
-    return tuple(np.concatenate([a[:j], b, a[j + 1:]])
-                 for a, b in zip((weights, means, covariances), pair, strict=True))
-
-
-def split_start(fit: EMResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The K + 1 start of a sweep's split run: ``fit`` with its widest-spread component split.
-
-    The component split (:func:`split_component`) is the one of largest π_k·λ_k (λ_k the
-    largest eigenvalue of Σ_k): cutting a component into the halves along its principal axis
-    removes (2/π)·π_k·λ_k from the mixture's mean within-component squared distance, so this
-    is the split that lowers the k-means objective most, as bisecting k-means splits the
-    cluster of largest spread (Steinbach, Karypis & Kumar 2000, "A comparison of document
-    clustering techniques"); the restarts are seeded by the same objective (:func:`kmeans_init`).
-    The split that raises the likelihood most (Ueda et al. 2000, "SMEM algorithm for mixture
-    models") is not used: on trajectories that converge to a target the data are densest at
-    the target, the likelihood gains most there, and a sweep that splits there spends its
-    components on the target while one wide component covers the motion, a more likely
-    mixture that schedules a linear-parameter-varying system poorly (benchmarks/README.md).
-
-    Parameters
-    ----------
-    fit : EMResult
-        The K-component fit to grow.
-
-    Returns
-    -------
-    weights (K + 1,), means (K + 1, D), covariances (K + 1, D, D)
-    """
-    spread = fit.weights * np.linalg.eigvalsh(fit.covariances)[:, -1]
-    return split_component(fit.weights, fit.means, fit.covariances, int(np.argmax(spread)))
 
 
 def kmeans_init(X: np.ndarray, k: int, rng: np.random.Generator, n_lloyd: int = 300
