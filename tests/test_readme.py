@@ -80,8 +80,11 @@ def _env() -> dict[str, str]:
 
 
 def _run_studio(args: list[str], cwd: Path, env: dict[str, str]) -> None:
+    # A shell without job control starts background jobs with SIGINT ignored, and Python keeps
+    # an ignored SIGINT: give the studio the default disposition, as a terminal does.
     proc = subprocess.Popen([sys.executable, "-m", "stableds", *args, "--port", "0"], cwd=cwd,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = proc.stdout.readline()
         match = re.search(r"http://127\.0\.0\.1:\d+/", line)
