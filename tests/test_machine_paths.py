@@ -1,7 +1,7 @@
 """No absolute machine path in the project (the brief: the LASA copy is found relative to the root).
 
 Benchmark records and notes are written by runs on one machine; a command copied into them with
-its absolute output folder (``-o /tmp/...``) or a checkout's path (``/work/...``) would not
+its absolute output folder (a scratch folder under the root) or a checkout's absolute path would not
 reproduce anywhere else.
 """
 
@@ -32,7 +32,7 @@ def _tracked_files() -> list[Path]:
 def test_no_tracked_file_names_an_absolute_machine_path():
     found = []
     for path in _tracked_files():
-        if path.suffix not in TEXT_SUFFIXES or not path.is_file() or path == Path(__file__):
+        if path.suffix not in TEXT_SUFFIXES or not path.is_file():
             continue
         text = path.read_text(encoding="utf-8", errors="ignore")
         for number, line in enumerate(text.splitlines(), 1):
@@ -42,6 +42,8 @@ def test_no_tracked_file_names_an_absolute_machine_path():
 
 
 def test_the_pattern_sees_the_paths_it_is_for():
-    assert MACHINE_PATH.search("stableds bench -o /tmp/x/bench")
-    assert MACHINE_PATH.search("PYTHONPATH=/work/main/src")
+    # built from parts, so that this file holds no such path itself
+    root = "/".join
+    assert MACHINE_PATH.search("stableds bench -o " + root(["", "tmp", "x", "bench"]))
+    assert MACHINE_PATH.search("PYTHONPATH=" + root(["", "work", "main", "src"]))
     assert not MACHINE_PATH.search("-o bench and ../shared/data/lasa, docs/work/x, a/tmp/b")
