@@ -396,8 +396,7 @@ class SEDS(LinearMixtureDS):
         else:
             eps = eps_in = eps_out = float(self.margin)
         self.margin_ = eps
-        eps_s = (eps * sx / sv * (1.0 + 1e-6), eps_in * sx / sv * (1.0 + 1e-6),
-                 eps_out * sx / sv * (1.0 + 1e-6))
+        eps_s = tuple(e * sx / sv * (1.0 + 1e-6) for e in (eps, eps_in, eps_out))
         solve_far = far if objective == "mse" else None
         # A number τ: the MSE is fitted with the scheduling weights the model is used with.
         tau = float(self.temperature) if objective == "mse" and not isinstance(
