@@ -460,8 +460,7 @@ class SEDS(LinearMixtureDS):
                                      fixed=held, stage=f"SEDS smoothing, floor {c:g} steps")
                 iters[0] += current.n_iter
                 yield current, mixture_cache(*_mixture(current, far, attractor, sx, sv))
-        if demos is None:
-            return result, n_iter
+        # without paths smoothest_field returns the fit and builds no candidate
         return smoothest_field(candidates(), X, X_dot, attractor, demos,
                                default=result), iters[0]
 
